@@ -1,0 +1,156 @@
+"""Multi-objective item gathering (SPEC §1): pure-JAX dynamics, vector rewards.
+
+Observation: ``(H, W, 2 + K)`` float32 layers ``[free, agent, items of objective 1..K]``.
+    The thesis' preference planes are appended by the network (``networks.augment``), so one
+    observation can be paired with any preference (needed when the preference shifts).
+Actions: 8 discrete; 0-3 move up/down/left/right, 4-7 collect up/down/left/right.
+    A move into a wall, the border or an item leaves the agent in place. A collect towards an
+    adjacent item of objective ``k`` steps into that cell, removes the item, and yields ``e_k``.
+Reward: ``(K,)`` float32 vector; never scalarised here.
+Termination: never; truncation after ``params.max_steps`` steps (bootstrap the value).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from gpbppo.envs.gathering.types import EnvParams, EnvState
+
+NUM_ACTIONS = 8
+# (row, col) offsets of up, down, left, right
+DIRECTIONS = jnp.array([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=jnp.int32)
+ACTION_NAMES = (
+    "up",
+    "down",
+    "left",
+    "right",
+    "collect-up",
+    "collect-down",
+    "collect-left",
+    "collect-right",
+)
+
+
+@dataclass(frozen=True)
+class GatheringEnv:
+    """Static structure of a gathering environment (fixes every array shape).
+
+    Attributes:
+        height, width: grid size ``H x W``.
+        num_objectives: ``K``, one item type per objective.
+        items_per_objective: ``n`` items of each type placed at reset.
+    """
+
+    height: int
+    width: int
+    num_objectives: int
+    items_per_objective: int
+
+    @property
+    def num_actions(self) -> int:
+        return NUM_ACTIONS
+
+    @property
+    def observation_shape(self) -> tuple[int, int, int]:
+        return (self.height, self.width, 2 + self.num_objectives)
+
+    @property
+    def num_items(self) -> int:
+        return self.num_objectives * self.items_per_objective
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
+        """Place the agent and all items uniformly on distinct free cells.
+
+        Placement ranks one uniform draw per cell (walls ranked last) and takes the top
+        ``1 + K n`` cells: a uniformly random subset, cheap enough to run every step under vmap.
+        """
+        cells = self.height * self.width
+        scores = jax.random.uniform(key, (cells,))
+        scores = jnp.where(params.walls.reshape(-1), -1.0, scores)
+        _, chosen = jax.lax.top_k(scores, 1 + self.num_items)  # (1 + K n,)
+        types = jnp.repeat(
+            jnp.arange(1, self.num_objectives + 1, dtype=jnp.int32), self.items_per_objective
+        )
+        items = jnp.zeros((cells,), jnp.int32).at[chosen[1:]].set(types)
+        agent = chosen[0]
+        state = EnvState(
+            agent_pos=jnp.stack([agent // self.width, agent % self.width]).astype(jnp.int32),
+            items=items.reshape(self.height, self.width),
+            time=jnp.zeros((), jnp.int32),
+        )
+        return self.observe(state, params), state
+
+    # ------------------------------------------------------------------- step
+    def step(
+        self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams
+    ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array]:
+        """One transition without auto-reset.
+
+        Returns ``(obs (H, W, 2+K), state, reward (K,), terminated (), truncated ())``.
+        ``key`` is unused (the dynamics are deterministic) and kept for the functional contract.
+        """
+        del key
+        action = jnp.asarray(action, jnp.int32)
+        target = state.agent_pos + DIRECTIONS[action % 4]
+        inside = (
+            (target[0] >= 0)
+            & (target[0] < self.height)
+            & (target[1] >= 0)
+            & (target[1] < self.width)
+        )
+        row = jnp.clip(target[0], 0, self.height - 1)
+        col = jnp.clip(target[1], 0, self.width - 1)
+        item = jnp.where(inside, state.items[row, col], 0)  # 0 or objective + 1
+        wall = jnp.where(inside, params.walls[row, col], True)
+        is_collect = action >= 4
+        moves = jnp.where(is_collect, item > 0, inside & ~wall & (item == 0))
+        collected = is_collect & (item > 0)
+
+        agent_pos = jnp.where(moves, target, state.agent_pos).astype(jnp.int32)
+        items = jnp.where(collected, state.items.at[row, col].set(0), state.items)
+        reward = (collected & (jnp.arange(1, self.num_objectives + 1) == item)).astype(jnp.float32)
+        time = state.time + 1
+        new_state = EnvState(agent_pos=agent_pos, items=items, time=time)
+        terminated = jnp.zeros((), bool)
+        truncated = time >= params.max_steps
+        return self.observe(new_state, params), new_state, reward, terminated, truncated
+
+    def step_autoreset(
+        self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams
+    ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, jax.Array]:
+        """``step``, then reset where the episode ended.
+
+        Returns ``(obs, state, reward, terminated, truncated, final_obs)``: ``obs``/``state``
+        already belong to the next episode where it ended; ``final_obs`` is the observation
+        the transition reached (what the value must bootstrap from on truncation).
+        """
+        step_key, reset_key = jax.random.split(key)
+        final_obs, next_state, reward, terminated, truncated = self.step(
+            step_key, state, action, params
+        )
+        reset_obs, reset_state = self.reset(reset_key, params)
+        done = terminated | truncated
+        state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
+        obs = jnp.where(done, reset_obs, final_obs)
+        return obs, state, reward, terminated, truncated, final_obs
+
+    # ------------------------------------------------------------ observation
+    def observe(self, state: EnvState, params: EnvParams) -> jax.Array:
+        """Observation layers ``(H, W, 2 + K)`` float32: free, agent, items per objective."""
+        free = (~params.walls).astype(jnp.float32)
+        agent = (
+            jnp.zeros((self.height, self.width), jnp.float32)
+            .at[state.agent_pos[0], state.agent_pos[1]]
+            .set(1.0)
+        )
+        kinds = jnp.arange(1, self.num_objectives + 1, dtype=jnp.int32)
+        items = (state.items[..., None] == kinds).astype(jnp.float32)  # (H, W, K)
+        return jnp.concatenate([free[..., None], agent[..., None], items], axis=-1)
+
+    def region_of(self, state: EnvState, params: EnvParams) -> jax.Array:
+        """Region index (scalar int32) of the agent's cell."""
+        return params.region_map[state.agent_pos[0], state.agent_pos[1]]

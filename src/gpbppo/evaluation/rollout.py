@@ -1,0 +1,110 @@
+"""Batched evaluation: episodes vmapped over preferences x episodes in one compiled program."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from gpbppo.policy import Policy
+from gpbppo.preferences import validate_preference
+
+
+@dataclass(frozen=True)
+class EpisodeResults:
+    """Per-episode outcomes of an evaluation.
+
+    Attributes:
+        preferences: ``(P, K)`` the evaluated preferences.
+        returns: ``(P, E)`` undiscounted return ``sum_t w . r_t`` of each episode.
+        objective_rewards: ``(P, E, K)`` summed reward vector of each episode.
+    """
+
+    preferences: np.ndarray
+    returns: np.ndarray
+    objective_rewards: np.ndarray
+
+    def summary(self) -> list[dict]:
+        """Mean and std of the return and of each objective's reward, per preference."""
+        rows = []
+        for i, w in enumerate(self.preferences):
+            rows.append(
+                {
+                    "preference": [round(float(v), 6) for v in w],
+                    "episodes": int(self.returns.shape[1]),
+                    "return_mean": float(self.returns[i].mean()),
+                    "return_std": float(self.returns[i].std()),
+                    "objective_means": [float(v) for v in self.objective_rewards[i].mean(0)],
+                    "objective_stds": [float(v) for v in self.objective_rewards[i].std(0)],
+                }
+            )
+        return rows
+
+
+def _episode_fn(policy: Policy, horizon: int, greedy: bool):
+    env, params = policy.env, policy.env_params
+    params = params.replace(max_steps=jnp.asarray(horizon, jnp.int32))
+
+    def episode(key: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
+        reset_key, key = jax.random.split(key)
+        obs, state = env.reset(reset_key, params)
+
+        def step(carry, step_key):
+            obs, state, total = carry
+            logits, _ = policy.network.apply(policy.params, obs[None], preference[None])
+            action = jnp.where(
+                greedy, jnp.argmax(logits[0]), jax.random.categorical(step_key, logits[0])
+            )
+            obs, state, reward, _, _ = env.step(step_key, state, action, params)
+            return (obs, state, total + reward), None
+
+        total = jnp.zeros((env.num_objectives,), jnp.float32)
+        (_, _, total), _ = jax.lax.scan(step, (obs, state, total), jax.random.split(key, horizon))
+        return total
+
+    return episode
+
+
+def evaluate(
+    policy: Policy,
+    preferences,
+    num_episodes: int,
+    key: jax.Array,
+    horizon: int | None = None,
+    greedy: bool = False,
+    batch_size: int = 8192,
+    progress: bool = False,
+) -> EpisodeResults:
+    """Run ``num_episodes`` episodes at each preference ``(P, K)``; returns per-episode results.
+
+    Episodes are flattened over (preference, episode) and evaluated ``batch_size`` at a time
+    (one compiled, vmapped program per batch shape), so memory stays bounded for large grids.
+    Episode ``e`` at preference ``p`` uses key ``fold_in(key, p * num_episodes + e)``: results
+    do not depend on ``batch_size``.
+    """
+    prefs = np.atleast_2d(np.asarray(preferences, np.float32))
+    for w in prefs:
+        validate_preference(w, policy.num_objectives)
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    horizon = int(policy.env_params.max_steps) if horizon is None else int(horizon)
+    total = len(prefs) * num_episodes
+    episode = _episode_fn(policy, horizon, greedy)
+    run = jax.jit(jax.vmap(lambda i, w: episode(jax.random.fold_in(key, i), w)))
+    flat_prefs = np.repeat(prefs, num_episodes, axis=0)
+    batch_size = min(batch_size, total)
+    outputs = []
+    with tqdm(total=total, unit="ep", disable=not progress, desc="evaluate") as bar:
+        for start in range(0, total, batch_size):
+            stop = min(start + batch_size, total)
+            index = np.arange(start, start + batch_size)  # pad to one shape: one compile
+            index = np.minimum(index, total - 1)
+            out = run(jnp.asarray(index, jnp.int32), jnp.asarray(flat_prefs[index]))
+            outputs.append(np.asarray(out)[: stop - start])
+            bar.update(stop - start)
+    rewards = np.concatenate(outputs).reshape(len(prefs), num_episodes, -1)
+    returns = (rewards * prefs[:, None, :]).sum(-1)
+    return EpisodeResults(preferences=prefs, returns=returns, objective_rewards=rewards)

@@ -1,0 +1,154 @@
+"""The trainer's configuration: a frozen dataclass whose defaults are the thesis' Table A.1."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from gpbppo.preferences import SAMPLINGS, validate_preference
+
+VALUE_LOSSES = ("vector", "scalar")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Hyperparameters of GPB PPO (and of standard PPO, which fixes ``preference``)."""
+
+    env_id: str = "gather-2obj"
+    """Registered environment id (``gpbppo.make``)."""
+    total_steps: int = 9_000_000
+    """Environment steps over all parallel environments (Table A.1: 9e6)."""
+    num_envs: int = 16
+    """Parallel environments, each with its own preference."""
+    num_steps: int = 32
+    """Rollout length per environment per update ("batch size: 32 time steps")."""
+    num_epochs: int = 5
+    """PPO epochs over each rollout."""
+    num_minibatches: int = 4
+    """Minibatches per epoch; must divide ``num_envs * num_steps``."""
+    learning_rate: float = 3e-4
+    """Adam step size at the start of training."""
+    anneal_lr: bool = True
+    """Decay the learning rate linearly to 0 over training."""
+    gamma: float = 0.995
+    gae_lambda: float = 0.98
+    clip_eps: float = 0.1
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    sampling: str = "float"
+    """Training preference distribution: "float" (Dirichlet(1)), "0.05" or "0.1" (simplex grids)."""
+    preference: tuple[float, ...] | None = None
+    """Fixed preference for every environment: standard PPO. ``None``: GPB PPO (sampled)."""
+    resample_every: int = 4
+    """Episodes after which each environment draws a fresh preference."""
+    value_loss: str = "vector"
+    """"vector": per-objective GAE targets, MSE averaged over objectives; "scalar": the thesis'
+    scalarised target ``w . V_vec`` against the scalarised return."""
+    normalize_rewards: bool = False
+    """Divide reward vectors by a running std of the discounted scalarised return."""
+    normalize_advantages: bool = True
+    conv_features: tuple[int, ...] = (32, 32)
+    trunk_features: int = 128
+    head_features: int = 128
+
+    # ---------------------------------------------------------------- derived
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def minibatch_size(self) -> int:
+        return self.batch_size // self.num_minibatches
+
+    @property
+    def num_updates(self) -> int:
+        return self.total_steps // self.batch_size
+
+    @property
+    def is_standard_ppo(self) -> bool:
+        return self.preference is not None
+
+    def replace(self, **changes) -> PPOConfig:
+        return dataclasses.replace(self, **changes)
+
+    # ------------------------------------------------------------- validation
+    def validate(self, num_objectives: int | None = None) -> PPOConfig:
+        """Check every field; raise ``ValueError`` naming the field, value and expectation."""
+        positive_ints = (
+            "total_steps",
+            "num_envs",
+            "num_steps",
+            "num_epochs",
+            "num_minibatches",
+            "resample_every",
+            "trunk_features",
+            "head_features",
+        )
+        for name in positive_ints:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"config.{name} must be a positive integer, got {value!r}")
+        if self.batch_size % self.num_minibatches:
+            raise ValueError(
+                f"config.num_minibatches={self.num_minibatches} must divide num_envs * "
+                f"num_steps = {self.batch_size}"
+            )
+        if self.total_steps < self.batch_size:
+            raise ValueError(
+                f"config.total_steps={self.total_steps} is below one update "
+                f"(num_envs * num_steps = {self.batch_size})"
+            )
+        for name, lo, hi in (
+            ("gamma", 0.0, 1.0),
+            ("gae_lambda", 0.0, 1.0),
+            ("clip_eps", 0.0, 1.0),
+        ):
+            value = getattr(self, name)
+            if not (lo <= value <= hi):
+                raise ValueError(f"config.{name} must be in [{lo}, {hi}], got {value!r}")
+        for name in ("learning_rate", "ent_coef", "vf_coef", "max_grad_norm"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and value >= 0):
+                raise ValueError(f"config.{name} must be a number >= 0, got {value!r}")
+        if self.sampling not in SAMPLINGS:
+            raise ValueError(
+                f"config.sampling must be one of {', '.join(SAMPLINGS)}, got {self.sampling!r}"
+            )
+        if self.value_loss not in VALUE_LOSSES:
+            raise ValueError(
+                f"config.value_loss must be one of {', '.join(VALUE_LOSSES)}, got {self.value_loss!r}"
+            )
+        if not self.conv_features or any(
+            not isinstance(f, int) or f < 1 for f in self.conv_features
+        ):
+            raise ValueError(
+                f"config.conv_features must be positive integers, got {self.conv_features!r}"
+            )
+        if self.preference is not None:
+            validate_preference(self.preference, num_objectives, name="config.preference")
+        return self
+
+    # ---------------------------------------------------------- serialisation
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> PPOConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown config fields: {', '.join(sorted(unknown))}")
+        data = dict(data)
+        for name in ("conv_features", "preference"):
+            if data.get(name) is not None:
+                data[name] = tuple(data[name])
+        return cls(**data)
+
+
+def default_config(**changes) -> PPOConfig:
+    """Table A.1 defaults with ``changes`` applied."""
+    return PPOConfig(**changes)
+
+
+__all__ = ["PPOConfig", "VALUE_LOSSES", "default_config"]

@@ -1,0 +1,66 @@
+"""The maths of PPO as importable functions: GAE over vector rewards and the clipped loss."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def gae(
+    rewards: jax.Array,
+    values: jax.Array,
+    next_values: jax.Array,
+    terminated: jax.Array,
+    done: jax.Array,
+    gamma: float,
+    gae_lambda: float,
+) -> tuple[jax.Array, jax.Array]:
+    """Generalised advantage estimation, backwards over time.
+
+    Args:
+        rewards: ``(T, N, ...)``, e.g. ``(T, N, K)`` vector rewards or ``(T, N)`` scalars.
+        values: ``(T, N, ...)`` value of the observation each step started from.
+        next_values: ``(T, N, ...)`` value of the observation each step reached (before any
+            auto-reset), so truncated episodes bootstrap from their true last state.
+        terminated: ``(T, N)`` the reached state is terminal (no bootstrap).
+        done: ``(T, N)`` the episode ended (terminated or truncated): the recursion stops.
+
+    Returns:
+        ``(advantages, targets)``, both shaped like ``rewards``; ``targets = advantages + values``.
+    """
+    extra = (1,) * (rewards.ndim - terminated.ndim)
+    not_terminal = 1.0 - terminated.reshape(*terminated.shape, *extra).astype(rewards.dtype)
+    not_done = 1.0 - done.reshape(*done.shape, *extra).astype(rewards.dtype)
+    deltas = rewards + gamma * next_values * not_terminal - values
+
+    def backwards(carry, inputs):
+        delta, keep = inputs
+        advantage = delta + gamma * gae_lambda * keep * carry
+        return advantage, advantage
+
+    _, advantages = jax.lax.scan(
+        backwards, jnp.zeros_like(deltas[0]), (deltas, not_done), reverse=True
+    )
+    return advantages, advantages + values
+
+
+def clipped_surrogate(
+    log_prob: jax.Array, old_log_prob: jax.Array, advantages: jax.Array, clip_eps: float
+) -> tuple[jax.Array, jax.Array]:
+    """PPO's clipped policy loss (to minimise) and the fraction of clipped ratios."""
+    ratio = jnp.exp(log_prob - old_log_prob)
+    unclipped = ratio * advantages
+    clipped = jnp.clip(ratio, 1.0 - clip_eps, 1.0 + clip_eps) * advantages
+    loss = -jnp.minimum(unclipped, clipped).mean()
+    clipfrac = (jnp.abs(ratio - 1.0) > clip_eps).mean()
+    return loss, clipfrac
+
+
+def normalize(x: jax.Array, eps: float = 1e-8) -> jax.Array:
+    """Zero-mean, unit-std over all entries."""
+    return (x - x.mean()) / (x.std() + eps)
+
+
+def scalarize(vector: jax.Array, preference: jax.Array) -> jax.Array:
+    """``w . x`` over the last axis: ``(..., K), (..., K) -> (...)``."""
+    return jnp.sum(vector * preference, axis=-1)

@@ -1,0 +1,360 @@
+"""GPB PPO as pure, jittable functions (PureJaxRL style): ``make_train(config) -> train(key)``.
+
+One code path serves GPB PPO (each environment samples its preference, resampled every
+``resample_every`` episodes) and standard PPO (``config.preference`` fixed for every env).
+The loop over updates is split in chunks (``PPO.run``) so the host can report progress and
+save checkpoints between them; ``jax.vmap`` over ``RunnerState`` trains many runs at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv
+from gpbppo.envs.registry import make
+from gpbppo.networks import ActorCritic, init_params
+from gpbppo.ppo.config import PPOConfig
+from gpbppo.ppo.losses import clipped_surrogate, gae, normalize, scalarize
+from gpbppo.preferences import make_sampler, validate_preference
+from gpbppo.struct import pytree_dataclass
+
+
+@pytree_dataclass
+class RewardStats:
+    """Running variance of the discounted scalarised return (for ``normalize_rewards``)."""
+
+    mean: jax.Array  # ()
+    var: jax.Array  # ()
+    count: jax.Array  # ()
+    discounted: jax.Array  # (num_envs,)
+
+
+@pytree_dataclass
+class RunnerState:
+    """Everything one training run carries from update to update."""
+
+    params: dict
+    opt_state: optax.OptState
+    env_state: EnvState  # batched over (num_envs,)
+    obs: jax.Array  # (num_envs, H, W, C)
+    preference: jax.Array  # (num_envs, K)
+    fixed_preference: jax.Array  # (K,) standard PPO's preference; unused when sampling
+    episodes_since_resample: jax.Array  # (num_envs,) int32
+    episode_return: jax.Array  # (num_envs,) scalarised return of the running episode
+    episode_rewards: jax.Array  # (num_envs, K) objective rewards of the running episode
+    reward_stats: RewardStats
+    key: jax.Array
+    update: jax.Array  # () int32, updates done so far
+
+
+@pytree_dataclass
+class Transition:
+    """One rollout step of every env: the stored tuple (s, a, r_vec, w, done) plus PPO extras."""
+
+    obs: jax.Array  # (N, H, W, C)
+    action: jax.Array  # (N,)
+    log_prob: jax.Array  # (N,)
+    value: jax.Array  # (N, K)
+    reward: jax.Array  # (N, K)
+    preference: jax.Array  # (N, K)
+    terminated: jax.Array  # (N,)
+    done: jax.Array  # (N,)
+    next_obs: jax.Array  # (N, H, W, C) the observation reached, before auto-reset
+    episode_return: jax.Array  # (N,) the finished episode's return where done
+    episode_rewards: jax.Array  # (N, K) the finished episode's objective rewards where done
+
+
+@pytree_dataclass
+class Minibatch:
+    obs: jax.Array
+    action: jax.Array
+    log_prob: jax.Array
+    preference: jax.Array
+    advantage: jax.Array  # (B,) scalarised
+    target: jax.Array  # (B, K) per-objective value targets
+
+
+METRIC_NAMES = (
+    "charts/episodic_return",
+    "charts/episodes",
+    "charts/learning_rate",
+    "losses/policy_loss",
+    "losses/value_loss",
+    "losses/entropy",
+    "losses/approx_kl",
+    "losses/clipfrac",
+)
+
+
+def make_network(config: PPOConfig, env: GatheringEnv) -> ActorCritic:
+    return ActorCritic(
+        num_actions=env.num_actions,
+        num_objectives=env.num_objectives,
+        conv_features=tuple(config.conv_features),
+        trunk_features=config.trunk_features,
+        head_features=config.head_features,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class PPO:
+    """The trainer for one configuration; its methods are pure functions of JAX values."""
+
+    config: PPOConfig
+    env: GatheringEnv
+    env_params: EnvParams
+    network: ActorCritic
+
+    @classmethod
+    def create(cls, config: PPOConfig) -> PPO:
+        env, env_params = make(config.env_id)
+        config.validate(env.num_objectives)
+        return cls(config, env, env_params, make_network(config, env))
+
+    # ------------------------------------------------------------ optimiser
+    @property
+    def optimizer(self) -> optax.GradientTransformation:
+        c = self.config
+        steps = c.num_updates * c.num_epochs * c.num_minibatches
+        lr = optax.linear_schedule(c.learning_rate, 0.0, steps) if c.anneal_lr else c.learning_rate
+        return optax.chain(
+            optax.clip_by_global_norm(c.max_grad_norm),
+            optax.adam(lr, eps=1e-5),
+        )
+
+    def learning_rate(self, update: jax.Array) -> jax.Array:
+        c = self.config
+        if not c.anneal_lr:
+            return jnp.asarray(c.learning_rate, jnp.float32)
+        return c.learning_rate * (1.0 - update / c.num_updates)
+
+    # ---------------------------------------------------------- preferences
+    def sample_preferences(self, key: jax.Array, fixed: jax.Array) -> jax.Array:
+        """``(num_envs, K)``: sampled for GPB PPO, ``fixed`` broadcast for standard PPO."""
+        n, k = self.config.num_envs, self.env.num_objectives
+        if self.config.is_standard_ppo:
+            return jnp.broadcast_to(fixed, (n, k))
+        return make_sampler(self.config.sampling, k)(key, (n,))
+
+    # ----------------------------------------------------------------- init
+    def init(self, key: jax.Array, preference=None) -> RunnerState:
+        """A fresh run. ``preference`` overrides standard PPO's fixed preference."""
+        c, k = self.config, self.env.num_objectives
+        if preference is None:
+            preference = c.preference if c.preference is not None else np.full(k, 1.0 / k)
+        fixed = jnp.asarray(validate_preference(preference, k))
+        key, net_key, reset_key, pref_key = jax.random.split(key, 4)
+        params = init_params(self.network, net_key, self.env.observation_shape)
+        obs, env_state = jax.vmap(self.env.reset, in_axes=(0, None))(
+            jax.random.split(reset_key, c.num_envs), self.env_params
+        )
+        zeros = jnp.zeros((c.num_envs,), jnp.float32)
+        return RunnerState(
+            params=params,
+            opt_state=self.optimizer.init(params),
+            env_state=env_state,
+            obs=obs,
+            preference=self.sample_preferences(pref_key, fixed),
+            fixed_preference=fixed,
+            episodes_since_resample=jnp.zeros((c.num_envs,), jnp.int32),
+            episode_return=zeros,
+            episode_rewards=jnp.zeros((c.num_envs, k), jnp.float32),
+            reward_stats=RewardStats(
+                mean=jnp.zeros(()), var=jnp.ones(()), count=jnp.asarray(1e-4), discounted=zeros
+            ),
+            key=key,
+            update=jnp.zeros((), jnp.int32),
+        )
+
+    def init_many(self, keys: jax.Array, preferences=None) -> RunnerState:
+        """Runs stacked along a leading axis, initialised one by one (see ``init_params``)."""
+        prefs = [None] * len(keys) if preferences is None else list(preferences)
+        if len(prefs) != len(keys):
+            raise ValueError(f"{len(keys)} keys but {len(prefs)} preferences")
+        runs = [self.init(k, p) for k, p in zip(keys, prefs, strict=True)]
+        return jax.tree.map(lambda *xs: jnp.stack(xs), *runs)
+
+    # -------------------------------------------------------------- rollout
+    def _env_step(self, runner: RunnerState, _) -> tuple[RunnerState, Transition]:
+        c = self.config
+        key, act_key, step_key, pref_key = jax.random.split(runner.key, 4)
+        logits, value = self.network.apply(runner.params, runner.obs, runner.preference)
+        action = jax.random.categorical(act_key, logits)
+        log_prob = jnp.take_along_axis(
+            jax.nn.log_softmax(logits), action[:, None], axis=-1
+        ).squeeze(-1)
+        obs, env_state, reward, terminated, truncated, final_obs = jax.vmap(
+            self.env.step_autoreset, in_axes=(0, 0, 0, None)
+        )(jax.random.split(step_key, c.num_envs), runner.env_state, action, self.env_params)
+        done = terminated | truncated
+
+        episode_return = runner.episode_return + scalarize(reward, runner.preference)
+        episode_rewards = runner.episode_rewards + reward
+        transition = Transition(
+            obs=runner.obs,
+            action=action,
+            log_prob=log_prob,
+            value=value,
+            reward=reward,
+            preference=runner.preference,
+            terminated=terminated,
+            done=done,
+            next_obs=final_obs,
+            episode_return=episode_return,
+            episode_rewards=episode_rewards,
+        )
+        # each env draws a fresh preference after every `resample_every` finished episodes
+        count = runner.episodes_since_resample + done.astype(jnp.int32)
+        resample = count >= c.resample_every
+        fresh = self.sample_preferences(pref_key, runner.fixed_preference)
+        runner = runner.replace(
+            env_state=env_state,
+            obs=obs,
+            preference=jnp.where(resample[:, None], fresh, runner.preference),
+            episodes_since_resample=jnp.where(resample, 0, count),
+            episode_return=jnp.where(done, 0.0, episode_return),
+            episode_rewards=jnp.where(done[:, None], 0.0, episode_rewards),
+            key=key,
+        )
+        return runner, transition
+
+    def _normalize_rewards(
+        self, stats: RewardStats, traj: Transition
+    ) -> tuple[RewardStats, jax.Array]:
+        """Scale reward vectors by the running std of the discounted scalarised return."""
+
+        def accumulate(discounted, inputs):
+            scalar_reward, done = inputs
+            discounted = discounted * self.config.gamma + scalar_reward
+            return jnp.where(done, 0.0, discounted), discounted
+
+        scalar = scalarize(traj.reward, traj.preference)  # (T, N)
+        discounted, returns = jax.lax.scan(accumulate, stats.discounted, (scalar, traj.done))
+        batch_mean, batch_var, batch_count = returns.mean(), returns.var(), returns.size
+        delta = batch_mean - stats.mean
+        total = stats.count + batch_count
+        mean = stats.mean + delta * batch_count / total
+        m2 = (
+            stats.var * stats.count
+            + batch_var * batch_count
+            + delta**2 * stats.count * batch_count / total
+        )
+        stats = RewardStats(mean=mean, var=m2 / total, count=total, discounted=discounted)
+        return stats, traj.reward / jnp.sqrt(stats.var + 1e-8)
+
+    # --------------------------------------------------------------- losses
+    def loss(self, params: dict, batch: Minibatch) -> tuple[jax.Array, dict]:
+        c = self.config
+        logits, values = self.network.apply(params, batch.obs, batch.preference)
+        log_probs = jax.nn.log_softmax(logits)
+        log_prob = jnp.take_along_axis(log_probs, batch.action[:, None], axis=-1).squeeze(-1)
+        advantage = normalize(batch.advantage) if c.normalize_advantages else batch.advantage
+        policy_loss, clipfrac = clipped_surrogate(log_prob, batch.log_prob, advantage, c.clip_eps)
+        if c.value_loss == "vector":
+            value_loss = 0.5 * jnp.mean((values - batch.target) ** 2)
+        else:
+            value_loss = 0.5 * jnp.mean(
+                (scalarize(values, batch.preference) - scalarize(batch.target, batch.preference))
+                ** 2
+            )
+        entropy = -jnp.mean(jnp.sum(jnp.exp(log_probs) * log_probs, axis=-1))
+        total = policy_loss + c.vf_coef * value_loss - c.ent_coef * entropy
+        log_ratio = log_prob - batch.log_prob
+        approx_kl = jnp.mean(jnp.exp(log_ratio) - 1.0 - log_ratio)
+        return total, {
+            "losses/policy_loss": policy_loss,
+            "losses/value_loss": value_loss,
+            "losses/entropy": entropy,
+            "losses/approx_kl": approx_kl,
+            "losses/clipfrac": clipfrac,
+        }
+
+    # --------------------------------------------------------------- update
+    def update(self, runner: RunnerState, _=None) -> tuple[RunnerState, dict]:
+        """One PPO update: roll out, compute GAE, run the epochs. Returns scalar metrics."""
+        c = self.config
+        runner, traj = jax.lax.scan(self._env_step, runner, None, c.num_steps)
+
+        reward_stats, rewards = runner.reward_stats, traj.reward
+        if c.normalize_rewards:
+            reward_stats, rewards = self._normalize_rewards(reward_stats, traj)
+        _, next_values = self.network.apply(runner.params, traj.next_obs, traj.preference)
+        advantages, targets = gae(
+            rewards, traj.value, next_values, traj.terminated, traj.done, c.gamma, c.gae_lambda
+        )  # (T, N, K): per-objective; w . A_vec is the scalarised GAE
+        batch = Minibatch(
+            obs=traj.obs,
+            action=traj.action,
+            log_prob=traj.log_prob,
+            preference=traj.preference,
+            advantage=scalarize(advantages, traj.preference),
+            target=targets,
+        )
+        batch = jax.tree.map(lambda x: x.reshape(c.batch_size, *x.shape[2:]), batch)
+
+        def epoch(carry, key):
+            def minibatch_step(carry, minibatch):
+                params, opt_state = carry
+                grads, info = jax.grad(self.loss, has_aux=True)(params, minibatch)
+                updates, opt_state = self.optimizer.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), info
+
+            order = jax.random.permutation(key, c.batch_size)
+            minibatches = jax.tree.map(
+                lambda x: x[order].reshape(c.num_minibatches, c.minibatch_size, *x.shape[1:]),
+                batch,
+            )
+            return jax.lax.scan(minibatch_step, carry, minibatches)
+
+        key, epoch_key = jax.random.split(runner.key)
+        (params, opt_state), info = jax.lax.scan(
+            epoch, (runner.params, runner.opt_state), jax.random.split(epoch_key, c.num_epochs)
+        )
+        episodes = traj.done.sum()
+        metrics = {name: value.mean() for name, value in info.items()}
+        metrics["charts/episodes"] = episodes
+        metrics["charts/episodic_return"] = (traj.episode_return * traj.done).sum() / jnp.maximum(
+            episodes, 1
+        )
+        metrics["charts/objective_rewards"] = (traj.episode_rewards * traj.done[..., None]).sum(
+            (0, 1)
+        ) / jnp.maximum(episodes, 1)
+        metrics["charts/learning_rate"] = self.learning_rate(runner.update)
+        runner = runner.replace(
+            params=params,
+            opt_state=opt_state,
+            reward_stats=reward_stats,
+            key=key,
+            update=runner.update + 1,
+        )
+        return runner, metrics
+
+    # ---------------------------------------------------------------- loops
+    @cached_property
+    def _run(self):
+        scan = lambda runner, n: jax.lax.scan(self.update, runner, None, n)  # noqa: E731
+        return jax.jit(scan, static_argnums=1), jax.jit(jax.vmap(scan, (0, None)), static_argnums=1)
+
+    def run(self, runner: RunnerState, num_updates: int) -> tuple[RunnerState, dict]:
+        """``num_updates`` updates as one compiled scan; metrics stacked ``(num_updates, ...)``."""
+        return self._run[0](runner, num_updates)
+
+    def run_many(self, runners: RunnerState, num_updates: int) -> tuple[RunnerState, dict]:
+        """``run`` vmapped over a leading run axis (seeds and/or fixed preferences)."""
+        return self._run[1](runners, num_updates)
+
+
+def make_train(config: PPOConfig):
+    """``train(key) -> (RunnerState, metrics)``: the whole training run as one pure function."""
+    ppo = PPO.create(config)
+
+    def train(key: jax.Array) -> tuple[RunnerState, dict]:
+        return jax.lax.scan(ppo.update, ppo.init(key), None, config.num_updates)
+
+    return train

@@ -1,0 +1,61 @@
+"""Reference figures as data: the thesis' results and the exact ceilings (SPEC §5)."""
+
+from __future__ import annotations
+
+# mean return at the selected preferences, thesis Table 5.3 (K=2): (standard PPO, GPB PPO)
+THESIS_TABLE_5_3: dict[tuple[float, ...], tuple[float, float]] = {
+    (1.0, 0.0): (5.99, 5.98),
+    (0.9, 0.1): (5.63, 5.53),
+    (0.7, 0.3): (5.59, 5.56),
+    (0.53, 0.47): (5.49, 5.54),
+    (0.5, 0.5): (5.40, 5.55),
+    (0.45, 0.55): (5.51, 5.56),
+    (0.33, 0.67): (5.59, 5.57),
+    (0.2, 0.8): (5.57, 5.56),
+    (0.15, 0.85): (5.60, 5.59),
+    (0.0, 1.0): (6.00, 5.97),
+}
+
+# upper bounds on the mean return (dynamic programme over collection orders, SPEC §5)
+CEILINGS: dict[str, dict[tuple[float, ...], float]] = {
+    "gather-2obj": {
+        (1.0, 0.0): 5.99,
+        (0.9, 0.1): 5.89,
+        (0.7, 0.3): 5.71,
+        (0.53, 0.47): 5.61,
+        (0.5, 0.5): 5.59,
+        (0.45, 0.55): 5.62,
+        (0.33, 0.67): 5.69,
+        (0.2, 0.8): 5.80,
+        (0.15, 0.85): 5.85,
+        (0.0, 1.0): 6.00,
+    },
+    "gather-3obj": {
+        (1.0, 0.0, 0.0): 6.00,
+        (0.0, 0.25, 0.75): 6.00,
+        (0.1, 0.2, 0.7): 5.91,
+        (0.66, 0.32, 0.02): 5.98,
+        (0.04, 0.92, 0.04): 5.97,
+        (0.5, 0.0, 0.5): 5.98,
+        (0.25, 0.5, 0.25): 5.79,
+        (0.33, 0.33, 0.34): 5.75,
+    },
+}
+
+
+def _key(preference) -> tuple[float, ...]:
+    return tuple(round(float(v), 4) for v in preference)
+
+
+def ceiling(env_id: str, preference) -> float | None:
+    """The SPEC §5 upper bound for ``preference`` on ``env_id``, if one is tabulated."""
+    name = env_id.removesuffix("-v0")
+    table = {_key(k): v for k, v in CEILINGS.get(name, {}).items()}
+    return table.get(_key(preference))
+
+
+def thesis_gpb(env_id: str, preference) -> tuple[float, float] | None:
+    """Thesis (standard PPO, GPB PPO) mean returns for ``preference`` (K=2 only)."""
+    if env_id.removesuffix("-v0") != "gather-2obj":
+        return None
+    return {_key(k): v for k, v in THESIS_TABLE_5_3.items()}.get(_key(preference))

@@ -1,0 +1,134 @@
+"""Host-side training loop: jitted chunks of updates with a progress bar, a metrics file
+(JSONL, one line per update) and checkpoints between chunks, in a run directory::
+
+    runs/NAME/
+      run.json              config, seed, env id, package version
+      metrics.jsonl         {"update", "step", "charts/episodic_return", "losses/...", ...}
+      checkpoints/step_*.npz  the full RunnerState (newest ``keep`` kept)
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import deque
+from pathlib import Path
+
+import jax
+import numpy as np
+from tqdm.auto import tqdm
+
+from gpbppo import __version__
+from gpbppo.checkpoint import (
+    atomic_write_bytes,
+    checkpoint_name,
+    prune_checkpoints,
+    save_checkpoint,
+)
+from gpbppo.policy import Policy, policy_from_params
+from gpbppo.ppo.config import PPOConfig
+from gpbppo.ppo.train import PPO, RunnerState
+
+RUN_FILE = "run.json"
+METRICS_FILE = "metrics.jsonl"
+
+
+def chunk_length(num_updates: int, target: int) -> int:
+    """The largest divisor of ``num_updates`` not above ``target`` (one compile per run),
+    unless that is tiny, then ``target`` (a second compile for the remainder)."""
+    target = max(1, min(target, num_updates))
+    for size in range(target, 0, -1):
+        if num_updates % size == 0:
+            return size if size >= target // 2 else target
+    return target
+
+
+def _metric_rows(metrics: dict, first_update: int, batch_size: int) -> list[dict]:
+    host = jax.device_get(metrics)
+    count = len(next(iter(host.values())))
+    rows = []
+    for i in range(count):
+        update = first_update + i + 1
+        row = {"update": update, "step": update * batch_size}
+        for name, values in host.items():
+            value = np.asarray(values[i])
+            row[name] = value.tolist() if value.ndim else float(value)
+        rows.append(row)
+    return rows
+
+
+def run_meta(config: PPOConfig, seed: int, update: int) -> dict:
+    return {
+        "config": config.to_dict(),
+        "env_id": config.env_id,
+        "seed": seed,
+        "update": update,
+        "step": update * config.batch_size,
+        "gpbppo_version": __version__,
+    }
+
+
+def save_run_checkpoint(
+    run_dir: Path, config: PPOConfig, seed: int, runner: RunnerState, keep: int
+) -> Path:
+    update = int(runner.update)
+    path = Path(run_dir) / "checkpoints" / checkpoint_name(update * config.batch_size)
+    save_checkpoint(path, runner, run_meta(config, seed, update))
+    prune_checkpoints(run_dir, keep)
+    return path
+
+
+def train(
+    config: PPOConfig,
+    seed: int = 0,
+    out: str | Path | None = None,
+    chunk_updates: int = 50,
+    checkpoint_every: int = 1,
+    keep: int = 3,
+    progress: bool = True,
+) -> Policy:
+    """Train one run of GPB PPO (or standard PPO if ``config.preference`` is set).
+
+    With ``out``, writes ``run.json``, ``metrics.jsonl`` and checkpoints every
+    ``checkpoint_every`` chunks (and at the end). Returns the trained ``Policy``.
+    """
+    ppo = PPO.create(config)
+    run_dir = Path(out) if out is not None else None
+    if run_dir is not None:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        text = json.dumps(run_meta(config, seed, 0), indent=2).encode()
+        atomic_write_bytes(run_dir / RUN_FILE, lambda f: f.write(text))
+        (run_dir / METRICS_FILE).write_text("")
+    runner = ppo.init(jax.random.PRNGKey(seed))
+    total = config.num_updates
+    chunk = chunk_length(total, chunk_updates)
+    recent: deque[float] = deque(maxlen=20)
+    done_updates, chunks, start = 0, 0, time.perf_counter()
+    with tqdm(
+        total=total * config.batch_size,
+        unit="step",
+        unit_scale=True,
+        disable=not progress,
+        desc="train",
+        dynamic_ncols=True,
+    ) as bar:
+        while done_updates < total:
+            n = min(chunk, total - done_updates)
+            runner, metrics = ppo.run(runner, n)
+            rows = _metric_rows(metrics, done_updates, config.batch_size)
+            done_updates += n
+            chunks += 1
+            elapsed = time.perf_counter() - start
+            for row in rows:
+                row["charts/SPS"] = done_updates * config.batch_size / elapsed
+                recent.append(row["charts/episodic_return"])
+            if run_dir is not None:
+                with open(run_dir / METRICS_FILE, "a") as handle:
+                    handle.writelines(json.dumps(row) + "\n" for row in rows)
+                if chunks % checkpoint_every == 0 or done_updates == total:
+                    save_run_checkpoint(run_dir, config, seed, runner, keep)
+            bar.update(n * config.batch_size)
+            bar.set_postfix(
+                ret=f"{np.mean(recent):.2f}", sps=f"{rows[-1]['charts/SPS']:.0f}", refresh=False
+            )
+    return policy_from_params(config, runner.params, run_meta(config, seed, done_updates))

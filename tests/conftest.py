@@ -1,0 +1,33 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv, parse_layout
+
+
+def scene(text: str, num_objectives: int = 2, max_steps: int = 25, items_per_objective: int = 1):
+    """(env, params, state) from an ASCII scene: '#' wall, 'A' agent, digits items."""
+    walls, agent, items = parse_layout(text)
+    env = GatheringEnv(walls.shape[0], walls.shape[1], num_objectives, items_per_objective)
+    params = EnvParams(
+        walls=jnp.asarray(walls),
+        max_steps=jnp.asarray(max_steps, jnp.int32),
+        region_map=jnp.zeros(walls.shape, jnp.int32),
+        region_preferences=jnp.full((1, num_objectives), 1.0 / num_objectives),
+    )
+    state = EnvState(
+        agent_pos=jnp.asarray(agent, jnp.int32),
+        items=jnp.asarray(items),
+        time=jnp.zeros((), jnp.int32),
+    )
+    return env, params, state
+
+
+@pytest.fixture
+def key():
+    return jax.random.PRNGKey(0)
+
+
+def agent_of(state) -> tuple[int, int]:
+    return tuple(int(v) for v in np.asarray(state.agent_pos))

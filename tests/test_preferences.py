@@ -1,0 +1,103 @@
+"""Simplex validation, training samplers and evaluation grids (SPEC §2)."""
+
+import jax
+import numpy as np
+import pytest
+
+from gpbppo.preferences import (
+    SELECTED_PREFERENCES,
+    evaluation_grid,
+    make_sampler,
+    parse_preference,
+    simplex_grid,
+    validate_preference,
+)
+
+
+def test_evaluation_grid_counts_and_membership():
+    g2, g3 = evaluation_grid(2), evaluation_grid(3)
+    assert g2.shape == (101, 2) and g3.shape == (5151, 3)
+    for g in (g2, g3):
+        assert (g >= 0).all()
+        np.testing.assert_allclose(g.sum(1), 1.0, atol=1e-6)
+        assert len({tuple(np.round(p, 4)) for p in g}) == len(g)  # distinct
+    np.testing.assert_allclose(g2[0], [1, 0])
+    np.testing.assert_allclose(g2[-1], [0, 1])
+    np.testing.assert_allclose(g2[30], [0.7, 0.3], atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "k, step, count", [(2, 0.1, 11), (3, 0.1, 66), (3, 0.05, 231), (4, 0.25, 35)]
+)
+def test_simplex_grid_counts(k, step, count):
+    grid = simplex_grid(k, step)
+    assert grid.shape == (count, k)
+    # every entry is a multiple of the step
+    np.testing.assert_allclose(np.round(grid / step) * step, grid, atol=1e-6)
+
+
+def test_simplex_grid_rejects_bad_step():
+    with pytest.raises(ValueError, match="must divide 1"):
+        simplex_grid(2, 0.3)
+
+
+def test_selected_preferences_are_valid():
+    for k, prefs in SELECTED_PREFERENCES.items():
+        for p in prefs:
+            validate_preference(p, k)
+
+
+@pytest.mark.parametrize(
+    "pref, k, message",
+    [
+        ([0.5, 0.6], 2, "sums to 1.1"),
+        ([1.2, -0.2], 2, "negative"),
+        ([float("nan"), 1.0], 2, "NaN"),
+        ([0.5, 0.5], 3, "has 2 entries but the environment has 3 objectives"),
+        ([[0.5, 0.5]], None, "1-D"),
+        (["a", "b"], 2, "not a vector of numbers"),
+    ],
+)
+def test_validation_errors_say_what_is_wrong(pref, k, message):
+    with pytest.raises(ValueError, match=message):
+        validate_preference(pref, k)
+
+
+def test_no_silent_renormalisation():
+    with pytest.raises(ValueError):
+        validate_preference([1.0, 1.0], 2)
+    np.testing.assert_allclose(validate_preference([0.7, 0.3], 2), [0.7, 0.3])
+
+
+def test_parse_preference():
+    np.testing.assert_allclose(parse_preference("0.7,0.3", 2), [0.7, 0.3])
+    np.testing.assert_allclose(parse_preference(" 0.2, 0.3,0.5 "), [0.2, 0.3, 0.5])
+    with pytest.raises(ValueError, match="comma-separated"):
+        parse_preference("0.7;0.3")
+
+
+@pytest.mark.parametrize("sampling", ["float", "0.05", "0.1"])
+@pytest.mark.parametrize("k", [2, 3])
+def test_samplers_stay_on_simplex_and_cover_it(sampling, k):
+    sample = make_sampler(sampling, k)
+    w = np.asarray(sample(jax.random.PRNGKey(0), (20000,)))
+    assert w.shape == (20000, k)
+    assert (w >= 0).all()
+    np.testing.assert_allclose(w.sum(-1), 1.0, atol=1e-5)
+    # uniform on the simplex: each marginal has mean 1/K and reaches both ends
+    np.testing.assert_allclose(w.mean(0), 1.0 / k, atol=0.01)
+    assert (w.max(0) > 0.95).all() and (w.min(0) < 0.05).all()
+    if sampling != "float":
+        grid = simplex_grid(k, float(sampling))
+        seen = {tuple(np.round(p, 4)) for p in w}
+        assert seen == {tuple(np.round(p, 4)) for p in grid}  # every grid point drawn
+    else:
+        # Dirichlet(1) for K=2: w_1 is uniform on [0, 1]
+        if k == 2:
+            hist, _ = np.histogram(w[:, 0], bins=10, range=(0, 1))
+            assert hist.min() > 1700 and hist.max() < 2300
+
+
+def test_sampler_rejects_unknown_granularity():
+    with pytest.raises(ValueError, match="sampling must be one of"):
+        make_sampler("0.2", 2)
