@@ -1,0 +1,114 @@
+"""The command line: train / evaluate / play end to end, and one-line errors on bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from gpbppo.cli import main
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "gpbppo.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
+    )
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "run"
+    result = run_cli("train", "--steps", "1024", "--seed", "1", "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "training GPB PPO on gather-2obj" in result.stdout
+    return out
+
+
+def test_train_standard_ppo_and_evaluate_json(trained, tmp_path):
+    out = tmp_path / "ppo"
+    result = run_cli(
+        "train", "--steps", "512", "--preference", "0.7,0.3", "--out", str(out), "--quiet"
+    )
+    assert result.returncode == 0, result.stderr
+    assert "standard PPO at [0.7,0.3]" in result.stdout
+    result = run_cli(
+        "evaluate",
+        str(out),
+        "--preference",
+        "0.7,0.3",
+        "--preference",
+        "1,0",
+        "--episodes",
+        "20",
+        "--json",
+    )
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert [r["preference"] for r in report["results"]] == [[0.7, 0.3], [1.0, 0.0]]
+    row = report["results"][0]
+    assert row["episodes"] == 20 and len(row["objective_means"]) == 2
+    assert row["ceiling"] == 5.71 and 0 <= row["return_mean"] <= 6
+
+
+def test_evaluate_table_defaults_to_selected_preferences(trained):
+    result = run_cli("evaluate", str(trained), "--episodes", "10")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert "[0.53,0.47]" in result.stdout and len(lines) == 12  # title, header, 10 rows
+
+
+def test_play_prints_frames_and_saves_gif(trained, tmp_path):
+    gif = tmp_path / "episode.gif"
+    result = run_cli("play", str(trained), "--preference", "0.5,0.5", "--gif", str(gif))
+    assert result.returncode == 0, result.stderr
+    assert "t=25" in result.stdout and "return" in result.stdout
+    from PIL import Image
+
+    with Image.open(gif) as image:
+        assert image.size == (256, 256) and image.n_frames > 1
+        durations = []
+        for i in range(image.n_frames):  # identical consecutive frames are merged
+            image.seek(i)
+            durations.append(image.info["duration"])
+    assert sum(durations) == 26 * 250
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train", "--env", "gather-9obj", "--out", "x"], "unknown environment id 'gather-9obj'"),
+        (["train", "--preference", "0.5,0.6", "--out", "x"], "sums to 1.1"),
+        (["train", "--preference", "0.2,0.3,0.5", "--out", "x"], "has 3 entries"),
+        (["train", "--preference", "a,b", "--out", "x"], "comma-separated"),
+        (["evaluate", "does/not/exist"], "no run directory or checkpoint"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, message, capsys):
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bad_preference_for_a_run_and_corrupt_checkpoint(trained, tmp_path, capsys):
+    assert main(["evaluate", str(trained), "--preference", "0.2,0.3,0.5"]) == 2
+    assert "has 3 entries but the environment has 2 objectives" in capsys.readouterr().err
+    corrupt = tmp_path / "bad.npz"
+    corrupt.write_bytes(b"\x00" * 100)
+    assert main(["play", str(corrupt), "--preference", "1,0"]) == 2
+    assert "not a readable gpbppo checkpoint" in capsys.readouterr().err
+
+
+def test_bad_flag_values_are_argparse_errors():
+    result = run_cli("train", "--steps", "-5", "--out", "x")
+    assert result.returncode == 2 and "expected a positive integer" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_every_command_has_help():
+    for command in ("quickstart", "train", "evaluate", "play"):
+        result = run_cli(command, "--help")
+        assert result.returncode == 0 and "usage: gpbppo" in result.stdout

@@ -1,0 +1,149 @@
+"""The trainer: preference schedule, one code path for GPB/standard PPO, vmapped runs,
+determinism, config validation, and learning on a probe environment with a known optimum."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import scene
+
+from gpbppo.envs.gathering import EnvParams, GatheringEnv
+from gpbppo.evaluation.rollout import evaluate
+from gpbppo.policy import Policy
+from gpbppo.ppo import PPO, PPOConfig
+from gpbppo.ppo.train import make_network, make_train
+
+TINY = dict(
+    total_steps=4096,
+    num_envs=4,
+    num_steps=16,
+    num_minibatches=2,
+    num_epochs=2,
+    conv_features=(8,),
+    trunk_features=16,
+    head_features=16,
+)
+
+
+def rollout(ppo, runner, steps):
+    return jax.lax.scan(ppo._env_step, runner, None, steps)
+
+
+def test_gpb_resamples_each_env_every_four_episodes():
+    ppo = PPO.create(PPOConfig(**TINY))
+    runner = ppo.init(jax.random.PRNGKey(0))
+    _, traj = rollout(ppo, runner, 25 * 13)
+    prefs = np.asarray(traj.preference)  # (T, N, K)
+    done = np.asarray(traj.done)
+    changed = np.any(prefs[1:] != prefs[:-1], axis=-1)  # (T-1, N)
+    episodes_done = np.cumsum(done, axis=0)[:-1]
+    expected = done[:-1] & (episodes_done % 4 == 0)
+    np.testing.assert_array_equal(changed, expected)
+    assert expected.sum() == 3 * ppo.config.num_envs  # at episodes 4, 8, 12
+    # envs hold different preferences
+    assert len({tuple(p) for p in prefs[0]}) == ppo.config.num_envs
+
+
+def test_standard_ppo_is_the_same_trainer_with_a_fixed_preference():
+    ppo = PPO.create(PPOConfig(preference=(0.7, 0.3), **TINY))
+    runner = ppo.init(jax.random.PRNGKey(0))
+    _, traj = rollout(ppo, runner, 120)
+    np.testing.assert_allclose(
+        np.asarray(traj.preference), np.broadcast_to([0.7, 0.3], (120, 4, 2))
+    )
+
+
+def test_vmapped_runs_equal_sequential_runs():
+    ppo = PPO.create(PPOConfig(preference=(1.0, 0.0), **TINY))
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+    prefs = [(1.0, 0.0), (0.5, 0.5), (0.2, 0.8)]
+    many, many_metrics = ppo.run_many(ppo.init_many(keys, prefs), 4)
+    for i, (key, pref) in enumerate(zip(keys, prefs, strict=True)):
+        one, metrics = ppo.run(ppo.init(key, pref), 4)
+        for a, b in zip(jax.tree.leaves(one.params), jax.tree.leaves(many.params), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=2e-4, atol=2e-6)
+        np.testing.assert_allclose(
+            metrics["charts/episodic_return"], many_metrics["charts/episodic_return"][i], rtol=1e-5
+        )
+
+
+def test_training_is_reproducible_from_the_seed():
+    ppo = PPO.create(PPOConfig(**TINY))
+    a, _ = ppo.run(ppo.init(jax.random.PRNGKey(7)), 3)
+    b, _ = ppo.run(ppo.init(jax.random.PRNGKey(7)), 3)
+    c, _ = ppo.run(ppo.init(jax.random.PRNGKey(8)), 3)
+    leaves = zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True)
+    assert all(np.array_equal(x, y) for x, y in leaves)
+    assert not np.array_equal(jax.tree.leaves(a.params)[0], jax.tree.leaves(c.params)[0])
+
+
+def test_make_train_is_one_pure_function():
+    train = jax.jit(make_train(PPOConfig(**{**TINY, "total_steps": 256})))
+    runner, metrics = train(jax.random.PRNGKey(0))
+    assert int(runner.update) == 4
+    assert metrics["charts/episodic_return"].shape == (4,)
+    assert np.isfinite(np.asarray(metrics["losses/value_loss"])).all()
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        (dict(num_minibatches=3), "num_minibatches=3 must divide"),
+        (dict(gamma=1.5), "gamma must be in"),
+        (dict(sampling="0.2"), "sampling must be one of"),
+        (dict(preference=(0.5, 0.6)), "sums to"),
+        (dict(num_envs=0), "num_envs must be a positive integer"),
+        (dict(value_loss="huber"), "value_loss must be one of"),
+        (dict(total_steps=10), "below one update"),
+    ],
+)
+def test_config_validation_names_the_field(changes, message):
+    with pytest.raises(ValueError, match=message):
+        PPOConfig(**{**TINY, **changes}).validate(2)
+
+
+def test_preference_length_must_match_env():
+    with pytest.raises(ValueError, match="2 entries but the environment has 3"):
+        PPO.create(PPOConfig(env_id="gather-3obj", preference=(0.5, 0.5)))
+
+
+# --------------------------------------------------------------------------- probe env
+def corridor_probe():
+    """1x3 corridor, one item per objective, one step per episode.
+
+    The agent must collect towards the preferred item: the optimal mean return at [1,0] and at
+    [0,1] is 2/3 (agent in the middle: always; at an end: the adjacent item half the time). A
+    policy that ignores the preference gets at most 2/3 at one and 1/3 at the other.
+    """
+    env = GatheringEnv(height=1, width=3, num_objectives=2, items_per_objective=1)
+    params = EnvParams(
+        walls=jnp.zeros((1, 3), bool),
+        max_steps=jnp.asarray(1, jnp.int32),
+        region_map=jnp.zeros((1, 3), jnp.int32),
+        region_preferences=jnp.full((1, 2), 0.5),
+    )
+    return env, params
+
+
+@pytest.mark.parametrize("value_loss", ["vector", "scalar"])
+def test_probe_learns_a_preference_conditioned_optimum(value_loss):
+    env, params = corridor_probe()
+    # gamma 0: a contextual bandit (a truncated 1-step episode would otherwise bootstrap from
+    # post-collect states the critic never trains on)
+    config = PPOConfig(
+        total_steps=40_960, num_envs=32, num_steps=8, gamma=0.0, value_loss=value_loss
+    )
+    ppo = PPO(config, env, params, make_network(config, env))
+    runner, _ = ppo.run(ppo.init(jax.random.PRNGKey(0)), config.num_updates)
+    policy = Policy(ppo.network, runner.params, config, env, params, {})
+    # with the agent between the items, the preferred side is taken with high probability
+    for layout, left_pref in (("1A2", [0.8, 0.2]), ("2A1", [0.2, 0.8])):
+        _, _, state = scene(layout)
+        obs = env.observe(state, params)
+        for w, action in ((left_pref, 6), (left_pref[::-1], 7)):  # collect-left / -right
+            probs = jax.nn.softmax(policy.logits(obs, w))
+            assert float(probs[action]) > 0.8, (layout, w, np.asarray(probs))
+    # optimum 0.6 at both; a policy ignoring w gets 0.6 at one and 0.4 at the other
+    results = evaluate(policy, [[0.8, 0.2], [0.2, 0.8]], 2000, jax.random.PRNGKey(1), greedy=True)
+    assert (results.returns.mean(1) > 0.57).all(), results.returns.mean(1)
