@@ -14,10 +14,7 @@ def reference_gae(rewards, values, next_values, terminated, done, gamma, lam):
     for t in reversed(range(steps)):
         bootstrap = 0.0 if terminated[t] else gamma * next_values[t]
         delta = rewards[t] + bootstrap - values[t]
-        if done[t]:
-            running = delta
-        else:
-            running = delta + gamma * lam * running
+        running = delta if done[t] else delta + gamma * lam * running
         advantages[t] = running
     return advantages
 

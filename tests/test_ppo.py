@@ -5,7 +5,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import scene
 
 from gpbppo.envs.gathering import EnvParams, GatheringEnv

@@ -117,7 +117,8 @@ class PPOConfig:
             )
         if self.value_loss not in VALUE_LOSSES:
             raise ValueError(
-                f"config.value_loss must be one of {', '.join(VALUE_LOSSES)}, got {self.value_loss!r}"
+                f"config.value_loss must be one of {', '.join(VALUE_LOSSES)}, "
+                f"got {self.value_loss!r}"
             )
         if not self.conv_features or any(
             not isinstance(f, int) or f < 1 for f in self.conv_features
