@@ -46,7 +46,8 @@ def test_run_directory_layout(run_dir):
     assert [r["update"] for r in rows] == [1, 2, 3, 4]
     assert {"charts/episodic_return", "losses/approx_kl", "charts/SPS"} <= set(rows[0])
     files = list_checkpoints(run_dir)
-    assert [f.name for f in files] == ["step_000000000192.npz", "step_000000000256.npz"]  # keep=2
+    # the initial state and one per chunk are written; keep=2 leaves the newest two
+    assert [f.name for f in files] == ["step_000000000192.npz", "step_000000000256.npz"]
 
 
 def test_full_runner_state_round_trip(run_dir):

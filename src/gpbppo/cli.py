@@ -40,8 +40,20 @@ def cmd_train(args: argparse.Namespace) -> int:
     from gpbppo.envs.registry import canonical_id, make
     from gpbppo.ppo.config import PPOConfig
     from gpbppo.preferences import parse_preference
-    from gpbppo.training import train
+    from gpbppo.training import load_run_config, train
 
+    if args.resume is not None:
+        run = Path(args.resume)
+        config = load_run_config(run)
+        print(
+            f"resuming {run} ({config.env_id}, {config.total_steps:,} steps; the run's own "
+            "config and seed are used)"
+        )
+        train(config, out=run, progress=not args.quiet, resume=True)
+        print(f"done; checkpoint in {run / 'checkpoints'}")
+        return 0
+    if args.out is None:
+        raise ValueError("give --out DIR for a new run, or --resume DIR to continue one")
     env_id = canonical_id(args.env).removesuffix("-v0")
     env, _ = make(env_id)
     preference = None
@@ -229,7 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--steps", type=_positive_int, default=9_000_000, help="environment steps (accepts 9e6)"
     )
     t.add_argument("--seed", type=_seed, default=0)
-    t.add_argument("--out", required=True, help="run directory (e.g. runs/NAME)")
+    t.add_argument("--out", default=None, help="run directory of a new run (e.g. runs/NAME)")
+    t.add_argument(
+        "--resume",
+        default=None,
+        metavar="RUN",
+        help="continue the run in this directory from its newest checkpoint",
+    )
     t.add_argument(
         "--preference", default=None, help="fixed preference, e.g. 0.7,0.3: trains standard PPO"
     )

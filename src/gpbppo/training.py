@@ -15,6 +15,7 @@ from collections import deque
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -22,8 +23,11 @@ from gpbppo import __version__
 from gpbppo.checkpoint import (
     atomic_write_bytes,
     checkpoint_name,
+    latest_checkpoint,
     prune_checkpoints,
+    read_checkpoint,
     save_checkpoint,
+    unflatten_named,
 )
 from gpbppo.policy import Policy, policy_from_params
 from gpbppo.ppo.config import PPOConfig
@@ -78,34 +82,104 @@ def save_run_checkpoint(
     return path
 
 
+class TrainingDiverged(RuntimeError):
+    """A loss or parameter became NaN or infinite; the last good checkpoint is kept."""
+
+
+def _check_finite(runner: RunnerState, rows: list[dict]) -> None:
+    for row in rows:
+        bad = [
+            name
+            for name, value in row.items()
+            if name.startswith("losses/") and not np.isfinite(value)
+        ]
+        if bad:
+            raise TrainingDiverged(
+                f"non-finite {', '.join(bad)} at update {row['update']} (step {row['step']}); "
+                "training stopped, the last good checkpoint is kept"
+            )
+    leaves = jax.tree.leaves(runner.params)
+    if not all(bool(np.isfinite(np.asarray(leaf)).all()) for leaf in leaves):
+        raise TrainingDiverged(
+            f"non-finite parameters after update {rows[-1]['update']}; training stopped, the "
+            "last good checkpoint is kept"
+        )
+
+
+def _restore(run_dir: Path, ppo: PPO) -> tuple[RunnerState, int]:
+    """The runner state of the newest checkpoint of ``run_dir`` and its seed."""
+    meta, arrays = read_checkpoint(latest_checkpoint(run_dir))
+    template = ppo.init(jax.random.PRNGKey(0))
+    runner = unflatten_named(template, arrays, "state")
+    return jax.tree.map(jnp.asarray, runner), int(meta["seed"])
+
+
+def _truncate_metrics(path: Path, update: int) -> None:
+    """Keep the metric lines of updates ``<= update`` (the ones the checkpoint contains)."""
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            break  # a line cut by a kill: everything after it is newer than the checkpoint
+        if row.get("update", 0) <= update:
+            kept.append(line + "\n")
+    text = "".join(kept).encode()
+    atomic_write_bytes(path, lambda f: f.write(text))
+
+
+def load_run_config(run_dir: str | Path) -> PPOConfig:
+    """The config a run directory was started with (from its newest checkpoint)."""
+    meta, _ = read_checkpoint(latest_checkpoint(Path(run_dir)))
+    return PPOConfig.from_dict(meta["config"])
+
+
 def train(
-    config: PPOConfig,
+    config: PPOConfig | None,
     seed: int = 0,
     out: str | Path | None = None,
     chunk_updates: int = 50,
     checkpoint_every: int = 1,
     keep: int = 3,
     progress: bool = True,
+    resume: bool = False,
 ) -> Policy:
     """Train one run of GPB PPO (or standard PPO if ``config.preference`` is set).
 
     With ``out``, writes ``run.json``, ``metrics.jsonl`` and checkpoints every
-    ``checkpoint_every`` chunks (and at the end). Returns the trained ``Policy``.
+    ``checkpoint_every`` chunks (and at the end). With ``resume``, continues from the newest
+    checkpoint in ``out`` (its config and seed win; ``config`` may be None) and ends exactly where an uninterrupted run
+    would. Returns the trained ``Policy``.
     """
-    ppo = PPO.create(config)
     run_dir = Path(out) if out is not None else None
-    if run_dir is not None:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        text = json.dumps(run_meta(config, seed, 0), indent=2).encode()
-        atomic_write_bytes(run_dir / RUN_FILE, lambda f: f.write(text))
-        (run_dir / METRICS_FILE).write_text("")
-    runner = ppo.init(jax.random.PRNGKey(seed))
+    if resume:
+        if run_dir is None:
+            raise ValueError("resume needs the run directory (out)")
+        config = load_run_config(run_dir)
+    if config is None:
+        raise ValueError("a new run needs a config")
+    ppo = PPO.create(config)
+    if resume:
+        runner, seed = _restore(run_dir, ppo)
+        _truncate_metrics(run_dir / METRICS_FILE, int(runner.update))
+    else:
+        runner = ppo.init(jax.random.PRNGKey(seed))
+        if run_dir is not None:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            text = json.dumps(run_meta(config, seed, 0), indent=2).encode()
+            atomic_write_bytes(run_dir / RUN_FILE, lambda f: f.write(text))
+            (run_dir / METRICS_FILE).write_text("")
+            save_run_checkpoint(run_dir, config, seed, runner, keep)  # resumable from the start
     total = config.num_updates
     chunk = chunk_length(total, chunk_updates)
     recent: deque[float] = deque(maxlen=20)
-    done_updates, chunks, start = 0, 0, time.perf_counter()
+    done_updates = first_update = int(runner.update)
+    chunks, start = 0, time.perf_counter()
     with tqdm(
         total=total * config.batch_size,
+        initial=done_updates * config.batch_size,
         unit="step",
         unit_scale=True,
         disable=not progress,
@@ -113,14 +187,17 @@ def train(
         dynamic_ncols=True,
     ) as bar:
         while done_updates < total:
-            n = min(chunk, total - done_updates)
+            # chunk boundaries are multiples of `chunk` from update 0, so a resumed run
+            # compiles and runs exactly the same programs as an uninterrupted one
+            n = min(chunk - done_updates % chunk, total - done_updates)
             runner, metrics = ppo.run(runner, n)
             rows = _metric_rows(metrics, done_updates, config.batch_size)
+            _check_finite(runner, rows)
             done_updates += n
             chunks += 1
             elapsed = time.perf_counter() - start
             for row in rows:
-                row["charts/SPS"] = done_updates * config.batch_size / elapsed
+                row["charts/SPS"] = (done_updates - first_update) * config.batch_size / elapsed
                 recent.append(row["charts/episodic_return"])
             if run_dir is not None:
                 with open(run_dir / METRICS_FILE, "a") as handle:

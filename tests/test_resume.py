@@ -1,0 +1,135 @@
+"""Resumable training: a run killed with SIGKILL and resumed ends bit for bit where an
+uninterrupted run ends; a kill during a checkpoint write leaves the previous one loadable."""
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from gpbppo.checkpoint import latest_checkpoint, list_checkpoints, read_checkpoint
+from gpbppo.policy import load_policy
+from gpbppo.ppo import PPOConfig
+from gpbppo.training import TrainingDiverged, train
+
+TINY = dict(
+    total_steps=64 * 24,
+    num_envs=4,
+    num_steps=16,
+    num_minibatches=2,
+    num_epochs=2,
+    conv_features=(8,),
+    trunk_features=16,
+    head_features=16,
+)
+
+SCRIPT = textwrap.dedent(
+    """
+    import sys
+    from gpbppo.ppo import PPOConfig
+    from gpbppo.training import train
+    train(PPOConfig(**{tiny!r}), seed=5, out=sys.argv[1], chunk_updates=2, progress=False)
+    """
+)
+
+
+def metrics_without_timing(run_dir):
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return [{k: v for k, v in row.items() if k != "charts/SPS"} for row in rows]
+
+
+def final_arrays(run_dir):
+    _, arrays = read_checkpoint(latest_checkpoint(run_dir))
+    return arrays
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference")
+    train(PPOConfig(**TINY), seed=5, out=out, chunk_updates=2, progress=False)
+    return out
+
+
+def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(reference, tmp_path):
+    out = tmp_path / "killed"
+    script = SCRIPT.format(tiny=TINY)
+    proc = subprocess.Popen([sys.executable, "-c", script, str(out)])
+    # wait for the first checkpoint, then kill at a random moment of the remaining run
+    deadline = time.time() + 300
+    while not list_checkpoints(out) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(random.uniform(0.0, 1.5))
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = read_checkpoint(latest_checkpoint(out))[0]["update"]
+    train(None, out=out, chunk_updates=2, progress=False, resume=True)
+    a, b = final_arrays(reference), final_arrays(out)
+    assert a.keys() == b.keys()
+    for name in a:
+        assert np.array_equal(a[name], b[name]), name
+    assert metrics_without_timing(reference) == metrics_without_timing(out)
+    assert killed_at <= 24
+
+
+def test_kill_during_checkpoint_write_keeps_previous_loadable(tmp_path):
+    out = tmp_path / "run"
+    train(PPOConfig(**TINY), seed=5, out=out, chunk_updates=2, progress=False)
+    good = latest_checkpoint(out)
+    # a write interrupted before its rename leaves only a temporary file behind
+    partial = good.parent / f".{good.name}.abc.tmp"
+    partial.write_bytes(good.read_bytes()[:1000])
+    assert latest_checkpoint(out) == good
+    load_policy(out)
+
+
+def test_kill_inside_save_with_sigkill(tmp_path):
+    """SIGKILL a process while it writes a large checkpoint: the old one must still load."""
+    out = tmp_path / "run"
+    train(PPOConfig(**TINY), seed=5, out=out, chunk_updates=2, progress=False)
+    before = latest_checkpoint(out)
+    script = textwrap.dedent(
+        """
+        import sys, numpy as np
+        from pathlib import Path
+        from gpbppo.checkpoint import save_checkpoint
+        big = {"x": np.zeros((64, 1024, 1024), np.float32)}   # 256 MiB: the write takes a while
+        print("writing", flush=True)
+        save_checkpoint(Path(sys.argv[1]) / "checkpoints" / "step_999999999999.npz", big, {})
+        """
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script, str(out)], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout.readline().strip() == "writing"
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert latest_checkpoint(out) == before  # the unfinished file never got its name
+    load_policy(out)
+
+
+def test_resume_of_a_finished_run_changes_nothing(reference, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(reference, copy)
+    train(None, out=copy, progress=False, resume=True)
+    assert metrics_without_timing(copy) == metrics_without_timing(reference)
+
+
+def test_non_finite_loss_stops_training_and_keeps_last_checkpoint(tmp_path):
+    out = tmp_path / "nan"
+    # a huge learning rate makes the parameters overflow within a few updates
+    config = PPOConfig(**{**TINY, "learning_rate": 1e30, "max_grad_norm": 1e30})
+    with pytest.raises(TrainingDiverged, match="non-finite"):
+        train(config, seed=0, out=out, chunk_updates=1, progress=False)
+    policy = load_policy(out)  # the last good checkpoint
+    leaves = jax.tree.leaves(policy.params)
+    assert all(np.isfinite(np.asarray(x)).all() for x in leaves)
