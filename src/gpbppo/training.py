@@ -150,8 +150,8 @@ def train(
 
     With ``out``, writes ``run.json``, ``metrics.jsonl`` and checkpoints every
     ``checkpoint_every`` chunks (and at the end). With ``resume``, continues from the newest
-    checkpoint in ``out`` (its config and seed win; ``config`` may be None) and ends exactly where an uninterrupted run
-    would. Returns the trained ``Policy``.
+    checkpoint in ``out`` (its config and seed win; ``config`` may be None) and ends exactly
+    where an uninterrupted run would. Returns the trained ``Policy``.
     """
     run_dir = Path(out) if out is not None else None
     if resume:
