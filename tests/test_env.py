@@ -208,3 +208,38 @@ def test_renderers(key):
     image = render_rgb(state, params, cell=8)
     assert image.shape == (24, 24, 3) and image.dtype == np.uint8
     assert not np.array_equal(image[8:16, 8:16], image[16:24, 8:16])
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (dict(height=3, width=3, region_map=None), "grid has 9 free cells but needs 13"),
+        (dict(walls=("#" * 8,) * 8, region_map=None), "grid has 0 free cells"),
+        (dict(walls=("." * 7,) * 8, region_map=None), r"walls layout has shape \(8, 7\)"),
+        (dict(region_map=("0000",) * 8), r"region map has shape \(8, 4\)"),
+        (
+            dict(region_map=("00002222",) * 8, region_preferences=((1, 0), (0, 1), (0.5, 0.5))),
+            r"never region\(s\) \[1\]",
+        ),
+        (dict(region_preferences=((1.0, 0.0),)), r"region_preferences has shape \(1, 2\)"),
+        (dict(region_preferences=((1.0, 0.0), (0.6, 0.6))), "region 1 preference"),
+        (dict(max_steps=0), "max_steps must be a positive integer"),
+        (dict(num_objectives=10), "at most 9"),
+    ],
+)
+def test_environment_parameters_are_validated(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        gpbppo.make("gather-2obj", **overrides)
+
+
+def test_layout_parsing_errors():
+    from gpbppo.envs.gathering.layouts import parse_layout, parse_regions
+
+    with pytest.raises(ValueError, match="different lengths"):
+        parse_layout("...\n..")
+    with pytest.raises(ValueError, match="more than one agent"):
+        parse_layout("A.A")
+    with pytest.raises(ValueError, match="unknown layout character 'x'"):
+        parse_layout("A.x")
+    with pytest.raises(ValueError, match="digits only"):
+        parse_regions("01\n0a")

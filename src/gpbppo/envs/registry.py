@@ -64,6 +64,12 @@ def make_from_spec(spec: GatheringSpec) -> tuple[GatheringEnv, EnvParams]:
     if regions.shape != shape:
         raise ValueError(f"region map has shape {regions.shape}, expected {shape}")
     num_regions = int(regions.max()) + 1
+    missing = sorted(set(range(num_regions)) - set(np.unique(regions).tolist()))
+    if missing:
+        raise ValueError(
+            f"region map uses regions up to {num_regions - 1} but never region(s) {missing}: "
+            "number the regions 0..R-1"
+        )
     prefs = np.asarray(spec.region_preferences, np.float32)
     if spec.region_map:
         if prefs.shape != (num_regions, spec.num_objectives):

@@ -1,0 +1,139 @@
+"""Shifting preferences: schedules switch at the right steps, standard PPO switches policy,
+and the look-ahead counts regions as SPEC §4.5 says."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gpbppo
+from gpbppo.evaluation.scenarios import (
+    draw_sequences,
+    lookahead_preference,
+    region_shift_episodes,
+    shift_schedule,
+    time_shift_rewards,
+)
+from gpbppo.networks import ActorCritic, init_params
+from gpbppo.preferences import SELECTED_PREFERENCES
+
+
+@pytest.fixture(scope="module")
+def setup():
+    env, params = gpbppo.make("gather-2obj")
+    network = ActorCritic(num_actions=8, num_objectives=2)
+    net_params = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    return env, params, network, net_params
+
+
+def fixed_action_params(net_params, action):
+    """Parameters whose actor always prefers ``action`` overwhelmingly."""
+    head = "Dense_2"  # the actor's output layer
+    p = jax.tree.map(lambda x: x, net_params)
+    kernel = p["params"][head]["kernel"]
+    p["params"][head]["kernel"] = jnp.zeros_like(kernel)
+    p["params"][head]["bias"] = jnp.zeros(8).at[action].set(100.0)
+    return p
+
+
+@pytest.mark.parametrize(
+    "period, horizon, count", [(15, 30, 2), (10, 30, 3), (6, 30, 5), (8, 40, 5), (20, 40, 2)]
+)
+def test_shift_schedule_switches_exactly_every_period(period, horizon, count):
+    seq = np.eye(2)[np.arange(count) % 2]
+    prefs, index = shift_schedule(seq, period, horizon)
+    assert prefs.shape == (horizon, 2)
+    changes = np.flatnonzero(np.diff(index)) + 1
+    np.testing.assert_array_equal(changes, np.arange(period, horizon, period)[: count - 1])
+    assert index[-1] == count - 1
+
+
+def test_draw_sequences_from_candidates_without_repeats():
+    candidates = np.asarray(SELECTED_PREFERENCES[2])
+    seqs = draw_sequences(candidates, 5, 3, seed=0)
+    assert seqs.shape == (3, 5, 2)
+    for seq in seqs:
+        assert all(any(np.allclose(p, c) for c in candidates) for p in seq)
+        assert not any(np.allclose(a, b) for a, b in zip(seq[:-1], seq[1:], strict=True))
+
+
+def test_standard_ppo_switches_policy_at_the_schedule(setup):
+    env, params, network, net_params = setup
+    stack = jax.tree.map(
+        lambda a, b: jnp.stack([a, b]),
+        fixed_action_params(net_params, 0),
+        fixed_action_params(net_params, 3),
+    )
+    prefs, index = shift_schedule(np.array([[1.0, 0.0], [0.0, 1.0]]), 4, 10)
+    _, actions = time_shift_rewards(
+        network, stack, env, params, prefs, index, 6, jax.random.PRNGKey(0), greedy=True
+    )
+    np.testing.assert_array_equal(actions, np.broadcast_to([0] * 4 + [3] * 6, (6, 10)))
+
+
+def test_lookahead_with_l1_uses_only_the_regions_own_preferences(setup):
+    env, params, network, net_params = setup
+    result = region_shift_episodes(
+        network,
+        net_params,
+        env,
+        params,
+        np.array([0.5, 0.5]),
+        horizon=30,
+        num_rollouts=5,
+        length=1,
+        num_episodes=20,
+        key=jax.random.PRNGKey(0),
+    )
+    used = {tuple(p) for p in result.preferences.reshape(-1, 2).round(6)}
+    assert used <= {(1.0, 0.0), (0.0, 1.0)}
+    assert result.distinct_preferences() == 2
+
+
+def test_lookahead_weights_are_multiples_of_one_over_m_times_l(setup):
+    env, params, network, net_params = setup
+    _, state = env.reset(jax.random.PRNGKey(3), params)
+    for length, expected_max in ((5, 26), (10, 51)):
+        keys = jax.random.split(jax.random.PRNGKey(1), 64)
+        prefs = jax.vmap(
+            lambda k, length=length: lookahead_preference(
+                network, net_params, env, params, state, jnp.array([0.5, 0.5]), k, 5, length
+            )
+        )(keys)
+        scaled = np.asarray(prefs[:, 0]) * 5 * length
+        np.testing.assert_allclose(scaled, np.round(scaled), atol=1e-4)
+        np.testing.assert_allclose(np.asarray(prefs).sum(1), 1.0, atol=1e-6)
+        assert len(np.unique(np.round(scaled))) <= expected_max
+
+
+def test_lookahead_counts_match_figure_5_4_example():
+    # 14 visits to a [1,0] region and 11 to a [0,1] region give [0.56, 0.44]
+    counts = np.array([14, 11])
+    region_prefs = np.array([[1.0, 0.0], [0.0, 1.0]])
+    np.testing.assert_allclose(counts @ region_prefs / counts.sum(), [0.56, 0.44])
+
+
+def test_region_episode_bookkeeping(setup):
+    env, params, network, net_params = setup
+    result = region_shift_episodes(
+        network,
+        net_params,
+        env,
+        params,
+        np.array([0.5, 0.5]),
+        horizon=30,
+        num_rollouts=5,
+        length=5,
+        num_episodes=16,
+        key=jax.random.PRNGKey(2),
+    )
+    # per-region rewards add up to the objective rewards
+    np.testing.assert_allclose(result.region_rewards.sum(1), result.rewards.sum(1))
+    # every episode starts with 6 items of each objective spread over the regions
+    np.testing.assert_allclose(result.initial_items.sum(1), 6.0)
+    ratio = result.collection_ratio()
+    assert ratio.shape == (2, 2) and ((ratio >= 0) & (ratio <= 1)).all()
+    # with one-hot region preferences the return counts region-matching collections only
+    matching = result.region_rewards[:, 0, 0] + result.region_rewards[:, 1, 1]
+    np.testing.assert_allclose(result.returns, matching, atol=1e-5)
+    assert (result.transitions >= 0).all() and result.transitions.max() <= 30
