@@ -1,0 +1,58 @@
+"""Results files: CSV tables and JSON metadata, written atomically."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+from gpbppo import __version__
+from gpbppo.checkpoint import atomic_write_bytes
+
+
+def write_csv(path: Path, rows: list[dict]) -> Path:
+    """Rows of scalars (lists are expanded to ``name_0, name_1, ...``) as a CSV file."""
+    flat = []
+    for row in rows:
+        out = {}
+        for key, value in row.items():
+            if isinstance(value, list | tuple):
+                out.update({f"{key}_{i}": v for i, v in enumerate(value)})
+            else:
+                out[key] = value
+        flat.append(out)
+    buffer = io.StringIO()
+    fields = list(dict.fromkeys(k for row in flat for k in row))
+    writer = csv.DictWriter(buffer, fieldnames=fields)
+    writer.writeheader()
+    writer.writerows(flat)
+    data = buffer.getvalue().encode()
+    atomic_write_bytes(Path(path), lambda f: f.write(data))
+    return Path(path)
+
+
+def read_csv(path: Path) -> list[dict]:
+    """Rows of a results CSV, numbers parsed back to floats."""
+    rows = []
+    with open(path, newline="") as handle:
+        for row in csv.DictReader(handle):
+            parsed = {}
+            for key, value in row.items():
+                try:
+                    parsed[key] = float(value)
+                except (TypeError, ValueError):
+                    parsed[key] = value
+            rows.append(parsed)
+    return rows
+
+
+def write_json(path: Path, data: dict) -> Path:
+    payload = {"gpbppo_version": __version__, **data}
+    text = json.dumps(payload, indent=2, default=float).encode()
+    atomic_write_bytes(Path(path), lambda f: f.write(text))
+    return Path(path)
+
+
+def read_json(path: Path) -> dict:
+    return json.loads(Path(path).read_text())
