@@ -42,8 +42,10 @@ def test_front_k3_has_5151_points(tmp_path):
 
 
 def test_compare_with_baselines(gpb2, tmp_path):
-    baselines = {p: random_policy(seed=i + 1, preference=p)
-                 for i, p in enumerate(SELECTED_PREFERENCES[2][:2])}
+    baselines = {
+        p: random_policy(seed=i + 1, preference=p)
+        for i, p in enumerate(SELECTED_PREFERENCES[2][:2])
+    }
     rows = protocols.compare(gpb2, baselines, tmp_path, episodes=8)
     methods = [(tuple(r["preference"]), r["method"]) for r in rows]
     assert len([m for m in methods if m[1] == "gpb"]) == 10
@@ -76,13 +78,18 @@ def test_paired_comparison_matches_scipy_and_holm_matches_statsmodels():
 
 
 def test_time_shift_gpb_and_switching_ppo(gpb2, tmp_path):
-    baselines = {p: random_policy(seed=i + 1, preference=p)
-                 for i, p in enumerate(SELECTED_PREFERENCES[2])}
+    baselines = {
+        p: random_policy(seed=i + 1, preference=p) for i, p in enumerate(SELECTED_PREFERENCES[2])
+    }
     rows = protocols.time_shift(gpb2, baselines, tmp_path, episodes=4)
     # 3 periods x 3 sequences x 2 methods x 30 steps
     assert len(rows) == 3 * 3 * 2 * 30
     first = [r for r in rows if r["period"] == 6 and r["sequence"] == 0 and r["method"] == "gpb"]
-    changes = [r["step"] for a, r in zip(first, first[1:]) if a["preference"] != r["preference"]]
+    changes = [
+        r["step"]
+        for a, r in zip(first, first[1:], strict=False)
+        if a["preference"] != r["preference"]
+    ]
     assert changes == [7, 13, 19, 25]  # the preference changes every 6 steps
     assert read_json(tmp_path / "time_shift.json")["horizon"] == 30
 

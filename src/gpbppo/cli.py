@@ -206,6 +206,93 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     return 0
 
 
+def _baselines(runs: list[str] | None) -> dict | None:
+    from gpbppo.policy import load_policy
+
+    if not runs:
+        return None
+    out = {}
+    for run in runs:
+        policy = load_policy(run)
+        if policy.config.preference is None:
+            raise ValueError(f"--ppo {run} is a GPB PPO run; standard PPO runs have --preference")
+        out[tuple(policy.config.preference)] = policy
+    return out
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from gpbppo.experiments import protocols
+    from gpbppo.policy import load_policy
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.protocol == "front":
+        summary = protocols.front(
+            load_policy(args.run), out, args.episodes, args.seed, progress=True
+        )
+        print(
+            f"hypervolume {summary['hypervolume']:.3f} (reference {summary['reference_point']}),"
+            f" expected utility {summary['expected_utility']:.3f}, sparsity "
+            f"{summary['sparsity']:.4f}, cardinality {summary['cardinality']}"
+        )
+    elif args.protocol == "compare":
+        rows = protocols.compare(
+            load_policy(args.run), _baselines(args.ppo), out, args.episodes, args.seed
+        )
+        for r in rows:
+            print(
+                f"{format_preference(r['preference']):<16} {r['method']:<4} "
+                f"{r['return_mean']:.2f} ± {r['return_std']:.2f}"
+            )
+    elif args.protocol == "granularity":
+        models = {}
+        for item in args.model:
+            name, sep, run = item.partition("=")
+            if not sep:
+                raise ValueError(f"--model takes NAME=RUN (e.g. float=runs/gpb), got {item!r}")
+            models[name] = load_policy(run)
+        summary = protocols.granularity(models, out, args.episodes, args.seed, progress=True)
+        for name, d in summary["descriptives"].items():
+            print(
+                f"{name:<8} N={d['N']} mean {d['mean']:.3f} std {d['std']:.3f} "
+                f"min {d['min']:.3f} max {d['max']:.3f}"
+            )
+        for c in summary["comparisons"]:
+            print(
+                f"{c['A']} - {c['B']}: {c['mean_difference']:+.4f} "
+                f"[{c['ci_low']:.4f}, {c['ci_high']:.4f}], p(Holm) {c['p_holm']:.3g}"
+            )
+    elif args.protocol == "time-shift":
+        protocols.time_shift(
+            load_policy(args.run), _baselines(args.ppo), out, args.episodes, args.seed
+        )
+    elif args.protocol == "region-shift":
+        rows = protocols.region_shift(
+            load_policy(args.run),
+            out,
+            tuple(args.lookahead),
+            args.rollouts,
+            args.episodes,
+            args.seed,
+        )
+        for r in rows:
+            print(
+                f"L={r['L']:<3} return {r['return_mean']:.2f} ± {r['return_std']:.2f}, "
+                f"transitions {r['transitions']:.1f}, distinct preferences "
+                f"{r['distinct_preferences']}"
+            )
+    print(f"results written to {out}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from gpbppo.experiments.reproduce import reproduce
+
+    report = reproduce(args.experiment, args.out, args.budget, args.seed, progress=not args.quiet)
+    print(f"report: {report}")
+    return 0
+
+
 # ------------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -294,6 +381,73 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--delay", type=float, default=0.0, help="seconds between printed frames")
     p.add_argument("--quiet", action="store_true", help="print only the summary")
     p.set_defaults(func=cmd_play)
+
+    ev = sub.add_parser(
+        "eval",
+        help="run one evaluation protocol of the thesis (SPEC §4)",
+        description="Run one of the five evaluation protocols; results files "
+        "(CSV + JSON) go to --out.",
+    )
+    protocols = ev.add_subparsers(dest="protocol", required=True, metavar="PROTOCOL")
+    specs = {
+        "front": ("Pareto front over the 0.01 grid + hypervolume, EU, sparsity", 100),
+        "compare": ("GPB PPO vs standard PPO at the selected preferences", 1000),
+        "granularity": ("models trained with different sampling granularities", 100),
+        "time-shift": ("preference changing every P steps inside an episode", 200),
+        "region-shift": ("region preferences with look-ahead rollouts", 200),
+    }
+    for name, (text, episodes) in specs.items():
+        e2 = protocols.add_parser(name, help=text, description=text)
+        if name != "granularity":
+            e2.add_argument("run", help="GPB PPO run directory or checkpoint")
+        else:
+            e2.add_argument(
+                "--model",
+                action="append",
+                required=True,
+                metavar="NAME=RUN",
+                help="a model to compare, e.g. float=runs/gpb (repeatable)",
+            )
+        if name in ("compare", "time-shift"):
+            e2.add_argument(
+                "--ppo",
+                action="append",
+                default=None,
+                metavar="RUN",
+                help="standard PPO run (repeatable; keyed by its preference)",
+            )
+        if name == "region-shift":
+            e2.add_argument(
+                "--lookahead",
+                type=_positive_int,
+                nargs="+",
+                default=[1, 5, 10, 15],
+                help="look-ahead lengths L",
+            )
+            e2.add_argument("--rollouts", type=_positive_int, default=5, help="rollouts M")
+        e2.add_argument("--episodes", type=_positive_int, default=episodes)
+        e2.add_argument("--seed", type=_seed, default=0)
+        e2.add_argument("--out", required=True, help="results directory")
+        e2.set_defaults(func=cmd_eval)
+
+    r = sub.add_parser(
+        "reproduce",
+        help="train every model of a thesis experiment, run all protocols, write report.md",
+        description="Reproduce exp1 (gather-2obj) or exp2 (gather-3obj): models, "
+        "the five protocols, figures and DIR/report.md. Rerun with the same --out "
+        "to resume.",
+    )
+    r.add_argument("experiment", choices=["exp1", "exp2"])
+    r.add_argument("--out", required=True, help="study directory")
+    r.add_argument(
+        "--budget",
+        choices=["small", "full"],
+        default="small",
+        help="small: minutes on 2 cores; full: the thesis' Table A.1 budget",
+    )
+    r.add_argument("--seed", type=_seed, default=0)
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.set_defaults(func=cmd_reproduce)
     return parser
 
 

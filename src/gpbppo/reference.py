@@ -59,3 +59,13 @@ def thesis_gpb(env_id: str, preference) -> tuple[float, float] | None:
     if env_id.removesuffix("-v0") != "gather-2obj":
         return None
     return {_key(k): v for k, v in THESIS_TABLE_5_3.items()}.get(_key(preference))
+
+
+# grid-wide mean return by training granularity (Tables 5.4 and 5.11)
+THESIS_GRANULARITY: dict[str, dict[str, float]] = {
+    "gather-2obj": {"float": 5.60, "0.05": 5.58, "0.1": 5.61},
+    "gather-3obj": {"float": 5.63, "0.05": 5.58, "0.1": 5.57},
+}
+
+# distinct preferences used in the region shift with M=5 (K=2), by look-ahead L
+THESIS_DISTINCT_PREFERENCES: dict[int, int] = {1: 2, 5: 26, 10: 51, 15: 76}

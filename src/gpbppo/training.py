@@ -29,7 +29,7 @@ from gpbppo.checkpoint import (
     save_checkpoint,
     unflatten_named,
 )
-from gpbppo.policy import Policy, policy_from_params
+from gpbppo.policy import Policy, load_policy, policy_from_params
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.ppo.train import PPO, RunnerState
 
@@ -209,3 +209,64 @@ def train(
                 ret=f"{np.mean(recent):.2f}", sps=f"{rows[-1]['charts/SPS']:.0f}", refresh=False
             )
     return policy_from_params(config, runner.params, run_meta(config, seed, done_updates))
+
+
+def train_many(
+    config: PPOConfig,
+    preferences: list[tuple[float, ...]],
+    seed: int,
+    outs: list[str | Path],
+    chunk_updates: int = 50,
+    keep: int = 2,
+    progress: bool = True,
+) -> list[Policy]:
+    """Standard PPO at several fixed preferences as one vmapped program (one compile).
+
+    Run ``i`` trains at ``preferences[i]`` from key ``fold_in(PRNGKey(seed), i)`` and writes
+    its own run directory ``outs[i]`` (checkpoints of its slice of the stacked state). A rerun
+    skips runs that are already finished.
+    """
+    if len(preferences) != len(outs):
+        raise ValueError(f"{len(preferences)} preferences but {len(outs)} run directories")
+    ppo = PPO.create(config.replace(preference=tuple(preferences[0])))
+    total = ppo.config.num_updates
+    configs = [ppo.config.replace(preference=tuple(float(v) for v in p)) for p in preferences]
+    finished = []
+    for out in outs:
+        try:
+            meta, _ = read_checkpoint(latest_checkpoint(Path(out)))
+            finished.append(meta["update"] == total)
+        except ValueError:
+            finished.append(False)
+    if not all(finished):
+        base = jax.random.PRNGKey(seed)
+        keys = [jax.random.fold_in(base, i) for i in range(len(preferences))]
+        runners = ppo.init_many(keys, preferences)
+        chunk = chunk_length(total, chunk_updates)
+        done = 0
+        with tqdm(
+            total=total * ppo.config.batch_size * len(outs),
+            unit="step",
+            unit_scale=True,
+            disable=not progress,
+            desc=f"train {len(outs)} runs",
+            dynamic_ncols=True,
+        ) as bar:
+            while done < total:
+                n = min(chunk, total - done)
+                runners, metrics = ppo.run_many(runners, n)
+                for i, out in enumerate(outs):
+                    run_dir = Path(out)
+                    run_dir.mkdir(parents=True, exist_ok=True)
+                    runner = jax.tree.map(lambda x, i=i: x[i], runners)
+                    rows = _metric_rows(
+                        jax.tree.map(lambda x, i=i: x[i], metrics), done, ppo.config.batch_size
+                    )
+                    _check_finite(runner, rows)
+                    mode = "a" if done else "w"
+                    with open(run_dir / METRICS_FILE, mode) as handle:
+                        handle.writelines(json.dumps(row) + "\n" for row in rows)
+                    save_run_checkpoint(run_dir, configs[i], seed, runner, keep)
+                done += n
+                bar.update(n * ppo.config.batch_size * len(outs))
+    return [load_policy(out) for out in outs]

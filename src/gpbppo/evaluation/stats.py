@@ -55,9 +55,18 @@ def paired_comparisons(samples: dict[str, np.ndarray], confidence: float = 0.95)
             t_stat = mean / se
             p = 2 * stats.t.sf(abs(t_stat), n - 1)
         half = stats.t.ppf(0.5 + confidence / 2, n - 1) * se
-        rows.append({"A": a, "B": b, "mean_difference": float(mean), "std_error": float(se),
-                     "ci_low": float(mean - half), "ci_high": float(mean + half),
-                     "t": float(t_stat), "p_value": float(p)})
+        rows.append(
+            {
+                "A": a,
+                "B": b,
+                "mean_difference": float(mean),
+                "std_error": float(se),
+                "ci_low": float(mean - half),
+                "ci_high": float(mean + half),
+                "t": float(t_stat),
+                "p_value": float(p),
+            }
+        )
     for row, adjusted in zip(rows, holm([r["p_value"] for r in rows]), strict=True):
         row["p_holm"] = float(adjusted)
     return rows

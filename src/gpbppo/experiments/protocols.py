@@ -29,8 +29,14 @@ from gpbppo.preferences import SELECTED_PREFERENCES, evaluation_grid
 from gpbppo.reference import ceiling
 
 # SPEC §4.4 / §4.5 settings per number of objectives
-TIME_SHIFT = {2: {"periods": (15, 10, 6), "horizon": 30}, 3: {"periods": (20, 10, 8), "horizon": 40}}
-REGION_SHIFT = {2: {"horizon": 30, "start": (0.5, 0.5)}, 3: {"horizon": 40, "start": (0.33, 0.33, 0.34)}}
+TIME_SHIFT = {
+    2: {"periods": (15, 10, 6), "horizon": 30},
+    3: {"periods": (20, 10, 8), "horizon": 40},
+}
+REGION_SHIFT = {
+    2: {"horizon": 30, "start": (0.5, 0.5)},
+    3: {"horizon": 40, "start": (0.33, 0.33, 0.34)},
+}
 LOOKAHEADS = (1, 5, 10, 15)
 
 
@@ -39,8 +45,9 @@ def _source(policy: Policy) -> str:
 
 
 # --------------------------------------------------------------------------- 1. front
-def front(policy: Policy, out: Path, episodes: int = 100, seed: int = 0,
-          progress: bool = False) -> dict:
+def front(
+    policy: Policy, out: Path, episodes: int = 100, seed: int = 0, progress: bool = False
+) -> dict:
     """Pareto front over the 0.01 grid: mean objective rewards per preference, hypervolume
     (reference point 0 on every objective), expected utility over the grid, sparsity."""
     k = policy.num_objectives
@@ -48,19 +55,29 @@ def front(policy: Policy, out: Path, episodes: int = 100, seed: int = 0,
     results = evaluate(policy, prefs, episodes, jax.random.PRNGKey(seed), progress=progress)
     means = results.objective_rewards.mean(1)  # (P, K)
     rows = [
-        {"index": i, "preference": w.tolist(), "return_mean": float(results.returns[i].mean()),
-         "return_std": float(results.returns[i].std()), "objective": means[i].tolist()}
+        {
+            "index": i,
+            "preference": w.tolist(),
+            "return_mean": float(results.returns[i].mean()),
+            "return_std": float(results.returns[i].std()),
+            "objective": means[i].tolist(),
+        }
         for i, w in enumerate(prefs)
     ]
     write_csv(Path(out) / "front.csv", rows)
     reference = np.zeros(k)
     summary = {
-        "protocol": "front", "env_id": policy.env_id, "checkpoint": _source(policy),
-        "episodes": episodes, "seed": seed, "num_preferences": len(prefs),
+        "protocol": "front",
+        "env_id": policy.env_id,
+        "checkpoint": _source(policy),
+        "episodes": episodes,
+        "seed": seed,
+        "num_preferences": len(prefs),
         "reference_point": reference.tolist(),
         "hypervolume": hypervolume(means, reference),
         "expected_utility": expected_utility(means, prefs),
-        "sparsity": sparsity(means), "cardinality": cardinality(means),
+        "sparsity": sparsity(means),
+        "cardinality": cardinality(means),
         "mean_return": float(results.returns.mean()),
     }
     write_json(Path(out) / "front.json", summary)
@@ -68,8 +85,13 @@ def front(policy: Policy, out: Path, episodes: int = 100, seed: int = 0,
 
 
 # ------------------------------------------------------------------------- 2. compare
-def compare(gpb: Policy, baselines: dict[tuple, Policy] | None, out: Path,
-            episodes: int = 1000, seed: int = 0) -> list[dict]:
+def compare(
+    gpb: Policy,
+    baselines: dict[tuple, Policy] | None,
+    out: Path,
+    episodes: int = 1000,
+    seed: int = 0,
+) -> list[dict]:
     """GPB PPO vs standard PPO at the selected preferences: mean ± std of the return.
 
     ``baselines`` maps a preference tuple to the standard-PPO policy trained for it (optional).
@@ -88,22 +110,36 @@ def compare(gpb: Policy, baselines: dict[tuple, Policy] | None, out: Path,
                 entries.append(("ppo", evaluate(match[pref], w[None], episodes, key).returns[0]))
         bound = ceiling(gpb.env_id, w)
         for method, returns in entries:
-            rows.append({"preference": w.tolist(), "method": method, "episodes": episodes,
-                         "return_mean": float(returns.mean()), "return_std": float(returns.std()),
-                         "ceiling": bound,
-                         "fraction_of_ceiling": None if bound is None else float(returns.mean() / bound)})
+            rows.append(
+                {
+                    "preference": w.tolist(),
+                    "method": method,
+                    "episodes": episodes,
+                    "return_mean": float(returns.mean()),
+                    "return_std": float(returns.std()),
+                    "ceiling": bound,
+                    "fraction_of_ceiling": None if bound is None else float(returns.mean() / bound),
+                }
+            )
     write_csv(Path(out) / "compare.csv", rows)
-    write_json(Path(out) / "compare.json", {
-        "protocol": "compare", "env_id": gpb.env_id, "episodes": episodes, "seed": seed,
-        "gpb_checkpoint": _source(gpb),
-        "ppo_checkpoints": {str(list(p)): _source(pol) for p, pol in (baselines or {}).items()},
-    })
+    write_json(
+        Path(out) / "compare.json",
+        {
+            "protocol": "compare",
+            "env_id": gpb.env_id,
+            "episodes": episodes,
+            "seed": seed,
+            "gpb_checkpoint": _source(gpb),
+            "ppo_checkpoints": {str(list(p)): _source(pol) for p, pol in (baselines or {}).items()},
+        },
+    )
     return rows
 
 
 # --------------------------------------------------------------------- 3. granularity
-def granularity(models: dict[str, Policy], out: Path, episodes: int = 100, seed: int = 0,
-                progress: bool = False) -> dict:
+def granularity(
+    models: dict[str, Policy], out: Path, episodes: int = 100, seed: int = 0, progress: bool = False
+) -> dict:
     """Models (e.g. float / 0.05 / 0.1 sampling) over the whole 0.01 grid: descriptives of the
     per-preference mean return and paired comparisons over preferences (Holm-corrected)."""
     k = next(iter(models.values())).num_objectives
@@ -113,12 +149,21 @@ def granularity(models: dict[str, Policy], out: Path, episodes: int = 100, seed:
     for name, policy in models.items():
         res = evaluate(policy, prefs, episodes, jax.random.PRNGKey(seed), progress=progress)
         per_pref[name] = res.returns.mean(1)
-        rows += [{"model": name, "index": i, "preference": w.tolist(),
-                  "return_mean": float(per_pref[name][i]),
-                  "return_std": float(res.returns[i].std())} for i, w in enumerate(prefs)]
+        rows += [
+            {
+                "model": name,
+                "index": i,
+                "preference": w.tolist(),
+                "return_mean": float(per_pref[name][i]),
+                "return_std": float(res.returns[i].std()),
+            }
+            for i, w in enumerate(prefs)
+        ]
     write_csv(Path(out) / "granularity.csv", rows)
     summary = {
-        "protocol": "granularity", "episodes": episodes, "seed": seed,
+        "protocol": "granularity",
+        "episodes": episodes,
+        "seed": seed,
         "test": "paired t-test over preferences, Holm-corrected",
         "checkpoints": {name: _source(p) for name, p in models.items()},
         "descriptives": {name: describe(v) for name, v in per_pref.items()},
@@ -129,8 +174,14 @@ def granularity(models: dict[str, Policy], out: Path, episodes: int = 100, seed:
 
 
 # ---------------------------------------------------------------------- 4. time shift
-def time_shift(gpb: Policy, baselines: dict[tuple, Policy] | None, out: Path,
-               episodes: int = 200, seed: int = 0, sequences: int = 3) -> list[dict]:
+def time_shift(
+    gpb: Policy,
+    baselines: dict[tuple, Policy] | None,
+    out: Path,
+    episodes: int = 200,
+    seed: int = 0,
+    sequences: int = 3,
+) -> list[dict]:
     """Preference changes every P steps; GPB conditions on it, standard PPO switches to the
     policy of the current preference. Rows: cumulative objective rewards and return per step."""
     k = gpb.num_objectives
@@ -151,52 +202,89 @@ def time_shift(gpb: Policy, baselines: dict[tuple, Policy] | None, out: Path,
         for s, seq in enumerate(seqs):
             prefs, index = shift_schedule(seq, period, horizon)
             # index into the candidates for standard PPO's policy switch
-            cand_index = np.array([
-                int(np.flatnonzero(np.isclose(candidates, w).all(1))[0]) for w in prefs
-            ])
+            cand_index = np.array(
+                [int(np.flatnonzero(np.isclose(candidates, w).all(1))[0]) for w in prefs]
+            )
             for method, (params, switch) in methods.items():
                 policy_index = cand_index if switch else np.zeros(horizon, int)
                 rewards, _ = time_shift_rewards(
-                    gpb.network, params, gpb.env, gpb.env_params, prefs, policy_index,
-                    episodes, jax.random.PRNGKey(seed + s),
+                    gpb.network,
+                    params,
+                    gpb.env,
+                    gpb.env_params,
+                    prefs,
+                    policy_index,
+                    episodes,
+                    jax.random.PRNGKey(seed + s),
                 )
                 mean_rewards = rewards.mean(0)  # (T, K)
                 returns = (rewards * prefs[None]).sum(-1)  # (E, T)
                 cum_obj = np.cumsum(mean_rewards, 0)
                 cum_ret = np.cumsum(returns, 1)
                 for t in range(horizon):
-                    rows.append({
-                        "period": period, "sequence": s, "method": method, "step": t + 1,
-                        "preference": prefs[t].tolist(), "cumulative_objective": cum_obj[t].tolist(),
-                        "cumulative_return": float(cum_ret[:, t].mean()),
-                        "cumulative_return_std": float(cum_ret[:, t].std()),
-                    })
+                    rows.append(
+                        {
+                            "period": period,
+                            "sequence": s,
+                            "method": method,
+                            "step": t + 1,
+                            "preference": prefs[t].tolist(),
+                            "cumulative_objective": cum_obj[t].tolist(),
+                            "cumulative_return": float(cum_ret[:, t].mean()),
+                            "cumulative_return_std": float(cum_ret[:, t].std()),
+                        }
+                    )
     write_csv(Path(out) / "time_shift.csv", rows)
-    write_json(Path(out) / "time_shift.json", {
-        "protocol": "time_shift", "env_id": gpb.env_id, "episodes": episodes, "seed": seed,
-        "horizon": horizon, "periods": list(setting["periods"]), "sequences": sequences,
-        "gpb_checkpoint": _source(gpb), "with_baselines": bool(baselines),
-    })
+    write_json(
+        Path(out) / "time_shift.json",
+        {
+            "protocol": "time_shift",
+            "env_id": gpb.env_id,
+            "episodes": episodes,
+            "seed": seed,
+            "horizon": horizon,
+            "periods": list(setting["periods"]),
+            "sequences": sequences,
+            "gpb_checkpoint": _source(gpb),
+            "with_baselines": bool(baselines),
+        },
+    )
     return rows
 
 
 # -------------------------------------------------------------------- 5. region shift
-def region_shift(policy: Policy, out: Path, lookaheads=LOOKAHEADS, num_rollouts: int = 5,
-                 episodes: int = 200, seed: int = 0) -> list[dict]:
+def region_shift(
+    policy: Policy,
+    out: Path,
+    lookaheads=LOOKAHEADS,
+    num_rollouts: int = 5,
+    episodes: int = 200,
+    seed: int = 0,
+) -> list[dict]:
     """Region preferences with ``M`` look-ahead rollouts of ``L`` steps (SPEC §4.5)."""
     k = policy.num_objectives
     setting = REGION_SHIFT[k]
     rows = []
     for length in lookaheads:
         res = region_shift_episodes(
-            policy.network, policy.params, policy.env, policy.env_params,
-            np.asarray(setting["start"], np.float32), setting["horizon"], num_rollouts, length,
-            episodes, jax.random.PRNGKey(seed),
+            policy.network,
+            policy.params,
+            policy.env,
+            policy.env_params,
+            np.asarray(setting["start"], np.float32),
+            setting["horizon"],
+            num_rollouts,
+            length,
+            episodes,
+            jax.random.PRNGKey(seed),
         )
         row = {
-            "L": length, "M": num_rollouts, "episodes": episodes,
+            "L": length,
+            "M": num_rollouts,
+            "episodes": episodes,
             "objective": res.rewards.sum(1).mean(0).tolist(),
-            "return_mean": float(res.returns.mean()), "return_std": float(res.returns.std()),
+            "return_mean": float(res.returns.mean()),
+            "return_std": float(res.returns.std()),
             "transitions": float(res.transitions.mean()),
             "distinct_preferences": res.distinct_preferences(),
         }
@@ -207,9 +295,18 @@ def region_shift(policy: Policy, out: Path, lookaheads=LOOKAHEADS, num_rollouts:
             row[f"region{r}_ratio"] = ratios[r].tolist()
         rows.append(row)
     write_csv(Path(out) / "region_shift.csv", rows)
-    write_json(Path(out) / "region_shift.json", {
-        "protocol": "region_shift", "env_id": policy.env_id, "episodes": episodes, "seed": seed,
-        "horizon": setting["horizon"], "start_preference": list(setting["start"]),
-        "num_rollouts": num_rollouts, "lookaheads": list(lookaheads), "checkpoint": _source(policy),
-    })
+    write_json(
+        Path(out) / "region_shift.json",
+        {
+            "protocol": "region_shift",
+            "env_id": policy.env_id,
+            "episodes": episodes,
+            "seed": seed,
+            "horizon": setting["horizon"],
+            "start_preference": list(setting["start"]),
+            "num_rollouts": num_rollouts,
+            "lookaheads": list(lookaheads),
+            "checkpoint": _source(policy),
+        },
+    )
     return rows

@@ -1,0 +1,191 @@
+"""``report.md`` and figures from the results files of a reproduction, beside the thesis."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from pathlib import Path
+
+from gpbppo import __version__, plots
+from gpbppo.experiments.results import read_csv, read_json
+from gpbppo.reference import (
+    THESIS_DISTINCT_PREFERENCES,
+    THESIS_GRANULARITY,
+    thesis_gpb,
+)
+
+
+def _pref(row: dict, prefix: str = "preference") -> list[float]:
+    keys = sorted(
+        (k for k in row if k.startswith(prefix + "_")), key=lambda k: int(k.rsplit("_", 1)[1])
+    )
+    return [row[k] for k in keys]
+
+
+def _fmt_pref(p) -> str:
+    return "[" + ", ".join(f"{v:g}" for v in p) + "]"
+
+
+def _num(v, digits=2) -> str:
+    return "–" if v is None or v == "" else f"{float(v):.{digits}f}"
+
+
+def machine() -> str:
+    return f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, Python {platform.python_version()}"
+
+
+def compare_table(results: Path, env_id: str) -> list[str]:
+    rows = read_csv(results / "compare.csv")
+    by_pref: dict[tuple, dict] = {}
+    for row in rows:
+        by_pref.setdefault(tuple(_pref(row)), {})[row["method"]] = row
+    lines = [
+        "| preference | ceiling | thesis PPO | thesis GPB | our PPO | our GPB | GPB / ceiling |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for pref, methods in by_pref.items():
+        gpb, ppo = methods.get("gpb"), methods.get("ppo")
+        thesis = thesis_gpb(env_id, pref)
+        lines.append(
+            f"| {_fmt_pref(pref)} | {_num(gpb.get('ceiling'))} | "
+            f"{_num(thesis[0]) if thesis else '–'} | {_num(thesis[1]) if thesis else '–'} | "
+            + (f"{_num(ppo['return_mean'])} ± {_num(ppo['return_std'])}" if ppo else "–")
+            + f" | {_num(gpb['return_mean'])} ± {_num(gpb['return_std'])} | "
+            + (
+                f"{100 * float(gpb['fraction_of_ceiling']):.1f}%"
+                if gpb.get("fraction_of_ceiling") not in (None, "")
+                else "–"
+            )
+            + " |"
+        )
+    return lines
+
+
+def write_report(out: Path, experiment: str, env_id: str, budget: str, b, timings: dict) -> Path:
+    out = Path(out)
+    results, figures = out / "results", out / "figures"
+    figs = []
+    figs += plots.plot_front(results / "front.csv", figures)
+    figs.append(plots.plot_compare(results / "compare.csv", figures))
+    figs.append(plots.plot_granularity(results / "granularity.csv", figures))
+    figs += plots.plot_time_shift(results / "time_shift.csv", figures)
+    rel = lambda p: os.path.relpath(p, out)  # noqa: E731
+
+    front = read_json(results / "front.json")
+    gran = read_json(results / "granularity.json")
+    lines = [
+        f"# Reproduction of the thesis' {experiment} ({env_id}), budget `{budget}`",
+        "",
+        f"- gpbppo {__version__}, {time.strftime('%Y-%m-%d')}, machine: {machine()}",
+        f"- GPB PPO: {b.gpb_steps:,} steps per granularity model; standard PPO: {b.ppo_steps:,} "
+        f"steps per preference (learning rate {b.learning_rate:g}); the thesis trains 9e6 steps.",
+        "- wall-clock: "
+        + ", ".join(f"{k.removesuffix('_s')} {v:.0f}s" for k, v in timings.items()),
+        "- Returns are undiscounted sums of `w . r_t`, mean ± std over episodes, actions sampled "
+        "from the policy. The ceiling is the exact upper bound of SPEC §5.",
+        "",
+        "## GPB PPO vs standard PPO at the selected preferences (thesis Table 5.3 / 5.10)",
+        "",
+        *compare_table(results, env_id),
+        "",
+        f"![compare]({rel(figures / 'compare.png')})",
+        "",
+        "## Generalisation: the front over the 0.01 grid",
+        "",
+        f"{front['num_preferences']} preferences x {front['episodes']} episodes. Hypervolume "
+        f"{front['hypervolume']:.3f} (reference point {front['reference_point']}), expected "
+        f"utility {front['expected_utility']:.3f}, sparsity {front['sparsity']:.4f}, "
+        f"cardinality {front['cardinality']}, mean return {front['mean_return']:.3f}.",
+        "",
+    ]
+    for p in figs:
+        if "front" in p.name:
+            lines.append(f"![{p.stem}]({rel(p)})")
+    lines += [
+        "",
+        "## Sampling granularity (thesis Tables 5.4/5.5, 5.11/5.12)",
+        "",
+        "Per-preference mean return over the grid. Comparisons: paired t-test over preferences, "
+        "95% CI from the t distribution, p-values Holm-corrected.",
+        "",
+        "| model | N | mean | std | min | max | thesis mean |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    thesis = THESIS_GRANULARITY.get(env_id, {})
+    for name, d in gran["descriptives"].items():
+        lines.append(
+            f"| {name} | {d['N']} | {d['mean']:.3f} | {d['std']:.3f} | {d['min']:.3f} | "
+            f"{d['max']:.3f} | {_num(thesis.get(name))} |"
+        )
+    lines += [
+        "",
+        "| A | B | mean diff | std error | 95% CI | p | p (Holm) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in gran["comparisons"]:
+        lines.append(
+            f"| {c['A']} | {c['B']} | {c['mean_difference']:.4f} | {c['std_error']:.4f} | "
+            f"[{c['ci_low']:.4f}, {c['ci_high']:.4f}] | {c['p_value']:.3g} | {c['p_holm']:.3g} |"
+        )
+    lines += [
+        "",
+        f"![granularity]({rel(figures / 'granularity.png')})",
+        "",
+        "## Time-dependent preference shift (Figures 5.10/5.11, 5.16/5.17)",
+        "",
+        "Final cumulative return (mean over episodes) per period and sequence.",
+        "",
+        "| period P | sequence | GPB PPO | standard PPO |",
+        "|---|---|---|---|",
+    ]
+    ts = read_csv(results / "time_shift.csv")
+    last = max(r["step"] for r in ts)
+    finals = {}
+    for r in ts:
+        if r["step"] == last:
+            finals.setdefault((int(r["period"]), int(r["sequence"])), {})[r["method"]] = r[
+                "cumulative_return"
+            ]
+    for (period, seq), m in sorted(finals.items(), reverse=True):
+        lines.append(f"| {period} | {seq} | {_num(m.get('gpb'))} | {_num(m.get('ppo'))} |")
+    lines.append("")
+    for p in figs:
+        if "time_shift" in p.name:
+            lines.append(f"![{p.stem}]({rel(p)})")
+    rs = read_csv(results / "region_shift.csv")
+    regions = sorted(
+        {k.split("_")[0] for k in rs[0] if k.startswith("region") and k.endswith("_0")}
+    )
+    k = len(_pref(rs[0], "objective"))
+    lines += [
+        "",
+        "## Region-dependent shift with look-ahead (Tables 5.6-5.9, 5.13-5.16)",
+        "",
+        "M = 5 rollouts; the return weights each item by the preference of the region where "
+        "it was collected.",
+        "",
+        "| L | objective rewards | return | "
+        + " | ".join(f"{r} rewards | {r} ratio" for r in regions)
+        + " | transitions | distinct prefs | thesis distinct |",
+        "|---" * (5 + 2 * len(regions)) + "|",
+    ]
+    for r in rs:
+        cells = [
+            f"{int(r['L'])}",
+            _fmt_pref([round(v, 2) for v in _pref(r, "objective")]),
+            f"{r['return_mean']:.2f} ± {r['return_std']:.2f}",
+        ]
+        for reg in regions:
+            cells.append(_fmt_pref([round(v, 2) for v in _pref(r, f"{reg}_objective")]))
+            cells.append(_fmt_pref([round(v, 2) for v in _pref(r, f"{reg}_ratio")]))
+        thesis_d = THESIS_DISTINCT_PREFERENCES.get(int(r["L"])) if k == 2 else None
+        cells += [
+            f"{r['transitions']:.1f}",
+            f"{int(r['distinct_preferences'])}",
+            str(thesis_d) if thesis_d else "–",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

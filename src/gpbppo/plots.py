@@ -1,0 +1,150 @@
+"""Figures drawn from results files only (matplotlib, Agg backend)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from gpbppo.experiments.results import read_csv  # noqa: E402
+
+
+def _columns(rows: list[dict], prefix: str) -> np.ndarray:
+    names = sorted(
+        (k for k in rows[0] if k.startswith(prefix + "_") and k[len(prefix) + 1 :].isdigit()),
+        key=lambda k: int(k.rsplit("_", 1)[1]),
+    )
+    return np.array([[row[n] for n in names] for row in rows], float)
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_front(results_csv: Path, out: Path) -> list[Path]:
+    """K=2: objective 1 vs 2 coloured by w_1. K=3: three projections coloured by the third
+    objective, and a 3-D view."""
+    rows = read_csv(results_csv)
+    points = _columns(rows, "objective")
+    prefs = _columns(rows, "preference")
+    out = Path(out)
+    if points.shape[1] == 2:
+        fig, ax = plt.subplots(figsize=(5, 4.5))
+        sc = ax.scatter(points[:, 0], points[:, 1], c=prefs[:, 0], cmap="viridis", s=18)
+        fig.colorbar(sc, ax=ax, label="preference weight $w_1$")
+        ax.set_xlabel("objective 1 reward")
+        ax.set_ylabel("objective 2 reward")
+        ax.set_title(f"Front over {len(rows)} preferences")
+        return [_save(fig, out / "front.png")]
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    for ax, (i, j, c) in zip(axes, ((0, 1, 2), (0, 2, 1), (1, 2, 0)), strict=True):
+        sc = ax.scatter(points[:, i], points[:, j], c=points[:, c], cmap="viridis", s=6)
+        fig.colorbar(sc, ax=ax, label=f"objective {c + 1} reward")
+        ax.set_xlabel(f"objective {i + 1}")
+        ax.set_ylabel(f"objective {j + 1}")
+    paths = [_save(fig, out / "front_projections.png")]
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    sc = ax.scatter(points[:, 0], points[:, 1], points[:, 2], c=points[:, 2], cmap="viridis", s=4)
+    ax.set_xlabel("objective 1")
+    ax.set_ylabel("objective 2")
+    ax.set_zlabel("objective 3")
+    paths.append(_save(fig, out / "front_3d.png"))
+    return paths
+
+
+def plot_compare(results_csv: Path, out: Path) -> Path:
+    """Bars of the mean return ± std per preference, GPB PPO beside standard PPO."""
+    rows = read_csv(results_csv)
+    prefs = _columns(rows, "preference")
+    labels = []
+    for p in prefs:
+        label = "[" + ",".join(f"{v:g}" for v in p) + "]"
+        if label not in labels:
+            labels.append(label)
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    width = 0.8 / len(methods)
+    fig, ax = plt.subplots(figsize=(max(6, len(labels) * 0.9), 4))
+    for m, method in enumerate(methods):
+        xs, means, stds = [], [], []
+        for row, p in zip(rows, prefs, strict=True):
+            if row["method"] == method:
+                xs.append(labels.index("[" + ",".join(f"{v:g}" for v in p) + "]"))
+                means.append(row["return_mean"])
+                stds.append(row["return_std"])
+        ax.bar(
+            np.array(xs) + m * width,
+            means,
+            width,
+            yerr=stds,
+            capsize=2,
+            label={"gpb": "GPB PPO", "ppo": "standard PPO"}.get(method, method),
+        )
+    ax.set_xticks(np.arange(len(labels)) + width * (len(methods) - 1) / 2, labels, rotation=45)
+    ax.set_ylabel("mean return")
+    ax.legend()
+    return _save(fig, Path(out) / "compare.png")
+
+
+def plot_granularity(results_csv: Path, out: Path) -> Path:
+    """Mean return per preference index for each model, with ± std bands."""
+    rows = read_csv(results_csv)
+    series = defaultdict(list)
+    for row in rows:
+        series[row["model"]].append((row["index"], row["return_mean"], row["return_std"]))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for name, values in series.items():
+        idx, mean, std = (np.array(v) for v in zip(*sorted(values), strict=True))
+        ax.plot(idx, mean, label=f"sampling {name}", lw=1)
+        ax.fill_between(idx, mean - std, mean + std, alpha=0.15)
+    ax.set_xlabel("preference index (0.01 grid)")
+    ax.set_ylabel("mean return")
+    ax.legend()
+    return _save(fig, Path(out) / "granularity.png")
+
+
+def plot_time_shift(results_csv: Path, out: Path) -> list[Path]:
+    """Per period: cumulative objective rewards and cumulative return over time (sequence 0),
+    GPB PPO (solid) vs standard PPO (dashed)."""
+    rows = read_csv(results_csv)
+    paths = []
+    for period in sorted({int(r["period"]) for r in rows}):
+        sub = [r for r in rows if int(r["period"]) == period and int(r["sequence"]) == 0]
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+        for method, style in (("gpb", "-"), ("ppo", "--")):
+            mrows = [r for r in sub if r["method"] == method]
+            if not mrows:
+                continue
+            steps = np.array([r["step"] for r in mrows])
+            cum = _columns(mrows, "cumulative_objective")
+            for k in range(cum.shape[1]):
+                a1.plot(steps, cum[:, k], style, color=f"C{k}", label=f"{method} objective {k + 1}")
+            a2.plot(
+                steps,
+                [r["cumulative_return"] for r in mrows],
+                style,
+                color="k",
+                label={"gpb": "GPB PPO", "ppo": "standard PPO"}[method],
+            )
+        for step in range(period, int(max(r["step"] for r in sub)), period):
+            for ax in (a1, a2):
+                ax.axvline(step + 0.5, color="grey", lw=0.5, ls=":")
+        a1.set_xlabel("time step")
+        a1.set_ylabel("cumulative objective reward")
+        a1.legend(fontsize=7)
+        a2.set_xlabel("time step")
+        a2.set_ylabel("cumulative return")
+        a2.legend()
+        fig.suptitle(f"Preference changes every {period} steps")
+        paths.append(_save(fig, Path(out) / f"time_shift_P{period}.png"))
+    return paths
