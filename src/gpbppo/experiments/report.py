@@ -147,7 +147,7 @@ def write_report(out: Path, experiment: str, env_id: str, budget: str, b, timing
             finals.setdefault((int(r["period"]), int(r["sequence"])), {})[r["method"]] = r[
                 "cumulative_return"
             ]
-    for (period, seq), m in sorted(finals.items(), reverse=True):
+    for (period, seq), m in sorted(finals.items(), key=lambda item: (-item[0][0], item[0][1])):
         lines.append(f"| {period} | {seq} | {_num(m.get('gpb'))} | {_num(m.get('ppo'))} |")
     lines.append("")
     for p in figs:
@@ -168,7 +168,7 @@ def write_report(out: Path, experiment: str, env_id: str, budget: str, b, timing
         "| L | objective rewards | return | "
         + " | ".join(f"{r} rewards | {r} ratio" for r in regions)
         + " | transitions | distinct prefs | thesis distinct |",
-        "|---" * (5 + 2 * len(regions)) + "|",
+        "|---" * (6 + 2 * len(regions)) + "|",
     ]
     for r in rs:
         cells = [
