@@ -112,3 +112,33 @@ def test_every_command_has_help():
     for command in ("quickstart", "train", "evaluate", "play"):
         result = run_cli(command, "--help")
         assert result.returncode == 0 and "usage: gpbppo" in result.stdout
+
+
+def test_eval_front_and_region_shift_commands(trained, tmp_path, capsys):
+    assert main(["eval", "front", str(trained), "--episodes", "2", "--out", str(tmp_path)]) == 0
+    assert "hypervolume" in capsys.readouterr().out
+    assert (tmp_path / "front.csv").is_file() and (tmp_path / "front.json").is_file()
+    args = [
+        "eval",
+        "region-shift",
+        str(trained),
+        "--lookahead",
+        "1",
+        "5",
+        "--episodes",
+        "4",
+        "--out",
+        str(tmp_path),
+    ]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "L=1" in out and "L=5" in out and (tmp_path / "region_shift.csv").is_file()
+
+
+def test_eval_argument_errors(trained, tmp_path, capsys):
+    args = ["eval", "granularity", "--model", str(trained), "--out", str(tmp_path)]
+    assert main(args) == 2
+    assert "NAME=RUN" in capsys.readouterr().err
+    args = ["eval", "compare", str(trained), "--ppo", str(trained), "--out", str(tmp_path)]
+    assert main(args) == 2
+    assert "is a GPB PPO run" in capsys.readouterr().err

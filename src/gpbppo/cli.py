@@ -308,9 +308,14 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train GPB PPO on gather-2obj (a few minutes on 2 CPU cores) "
         "and print its return at the thesis' 10 preferences beside the ceiling.",
     )
-    q.add_argument("--steps", type=_positive_int, default=400_000, help="training steps")
+    q.add_argument("--steps", type=_positive_int, default=500_000, help="training steps")
     q.add_argument("--num-envs", type=_positive_int, default=16, help="parallel environments")
-    q.add_argument("--lr", type=float, default=3e-4, help="initial learning rate")
+    q.add_argument(
+        "--lr",
+        type=float,
+        default=1e-3,
+        help="initial learning rate (higher than Table A.1's 3e-4 for a short run)",
+    )
     q.add_argument("--episodes", type=_positive_int, default=500, help="episodes per preference")
     q.add_argument("--seed", type=_seed, default=0)
     q.add_argument("--out", default="runs/quickstart", help="run directory")
