@@ -146,3 +146,16 @@ def test_probe_learns_a_preference_conditioned_optimum(value_loss):
     # optimum 0.6 at both; a policy ignoring w gets 0.6 at one and 0.4 at the other
     results = evaluate(policy, [[0.8, 0.2], [0.2, 0.8]], 2000, jax.random.PRNGKey(1), greedy=True)
     assert (results.returns.mean(1) > 0.57).all(), results.returns.mean(1)
+
+
+@pytest.mark.parametrize("sampling", ["float", "0.05", "0.1"])
+def test_three_objectives_train_with_every_sampling(sampling):
+    ppo = PPO.create(PPOConfig(env_id="gather-3obj", sampling=sampling, **TINY))
+    runner, metrics = ppo.run(ppo.init(jax.random.PRNGKey(0)), 2)
+    assert runner.preference.shape == (4, 3)
+    assert metrics["charts/objective_rewards"].shape == (2, 3)
+    assert np.isfinite(np.asarray(metrics["losses/value_loss"])).all()
+    if sampling != "float":
+        step = float(sampling)
+        w = np.asarray(runner.preference)
+        np.testing.assert_allclose(np.round(w / step) * step, w, atol=1e-6)

@@ -293,6 +293,17 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from gpbppo.experiments.report import write_report
+
+    env_id = args.env
+    path = write_report(
+        Path(args.dir), args.title or f"Evaluation of {env_id}", env_id, args.note or []
+    )
+    print(f"report: {path}")
+    return 0
+
+
 # ------------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -453,6 +464,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_seed, default=0)
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.set_defaults(func=cmd_reproduce)
+
+    rp = sub.add_parser(
+        "report",
+        help="draw DIR/report.md and figures from DIR/results",
+        description="Write DIR/report.md and DIR/figures/ from the results files "
+        "in DIR/results (a section for each protocol found).",
+    )
+    rp.add_argument("dir", help="directory holding results/ (e.g. the --out of reproduce)")
+    rp.add_argument("--env", default="gather-2obj", help="environment id (for thesis figures)")
+    rp.add_argument("--title", default=None)
+    rp.add_argument("--note", action="append", default=None, help="a line under the title")
+    rp.set_defaults(func=cmd_report)
     return parser
 
 

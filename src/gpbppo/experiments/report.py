@@ -62,35 +62,9 @@ def compare_table(results: Path, env_id: str) -> list[str]:
     return lines
 
 
-def write_report(out: Path, experiment: str, env_id: str, budget: str, b, timings: dict) -> Path:
-    out = Path(out)
-    results, figures = out / "results", out / "figures"
-    figs = []
-    figs += plots.plot_front(results / "front.csv", figures)
-    figs.append(plots.plot_compare(results / "compare.csv", figures))
-    figs.append(plots.plot_granularity(results / "granularity.csv", figures))
-    figs += plots.plot_time_shift(results / "time_shift.csv", figures)
-    rel = lambda p: os.path.relpath(p, out)  # noqa: E731
-
+def _front_section(results: Path, figures: Path, rel) -> list[str]:
     front = read_json(results / "front.json")
-    gran = read_json(results / "granularity.json")
     lines = [
-        f"# Reproduction of the thesis' {experiment} ({env_id}), budget `{budget}`",
-        "",
-        f"- gpbppo {__version__}, {time.strftime('%Y-%m-%d')}, machine: {machine()}",
-        f"- GPB PPO: {b.gpb_steps:,} steps per granularity model; standard PPO: {b.ppo_steps:,} "
-        f"steps per preference (learning rate {b.learning_rate:g}); the thesis trains 9e6 steps.",
-        "- wall-clock: "
-        + ", ".join(f"{k.removesuffix('_s')} {v:.0f}s" for k, v in timings.items()),
-        "- Returns are undiscounted sums of `w . r_t`, mean ± std over episodes, actions sampled "
-        "from the policy. The ceiling is the exact upper bound of SPEC §5.",
-        "",
-        "## GPB PPO vs standard PPO at the selected preferences (thesis Table 5.3 / 5.10)",
-        "",
-        *compare_table(results, env_id),
-        "",
-        f"![compare]({rel(figures / 'compare.png')})",
-        "",
         "## Generalisation: the front over the 0.01 grid",
         "",
         f"{front['num_preferences']} preferences x {front['episodes']} episodes. Hypervolume "
@@ -99,11 +73,25 @@ def write_report(out: Path, experiment: str, env_id: str, budget: str, b, timing
         f"cardinality {front['cardinality']}, mean return {front['mean_return']:.3f}.",
         "",
     ]
-    for p in figs:
-        if "front" in p.name:
-            lines.append(f"![{p.stem}]({rel(p)})")
-    lines += [
+    lines += [f"![{p.stem}]({rel(p)})" for p in plots.plot_front(results / "front.csv", figures)]
+    return lines
+
+
+def _compare_section(results: Path, figures: Path, rel, env_id: str) -> list[str]:
+    path = plots.plot_compare(results / "compare.csv", figures)
+    return [
+        "## GPB PPO vs standard PPO at the selected preferences (thesis Table 5.3 / 5.10)",
         "",
+        *compare_table(results, env_id),
+        "",
+        f"![compare]({rel(path)})",
+    ]
+
+
+def _granularity_section(results: Path, figures: Path, rel, env_id: str) -> list[str]:
+    gran = read_json(results / "granularity.json")
+    path = plots.plot_granularity(results / "granularity.csv", figures)
+    lines = [
         "## Sampling granularity (thesis Tables 5.4/5.5, 5.11/5.12)",
         "",
         "Per-preference mean return over the grid. Comparisons: paired t-test over preferences, "
@@ -128,10 +116,12 @@ def write_report(out: Path, experiment: str, env_id: str, budget: str, b, timing
             f"| {c['A']} | {c['B']} | {c['mean_difference']:.4f} | {c['std_error']:.4f} | "
             f"[{c['ci_low']:.4f}, {c['ci_high']:.4f}] | {c['p_value']:.3g} | {c['p_holm']:.3g} |"
         )
-    lines += [
-        "",
-        f"![granularity]({rel(figures / 'granularity.png')})",
-        "",
+    return [*lines, "", f"![granularity]({rel(path)})"]
+
+
+def _time_shift_section(results: Path, figures: Path, rel) -> list[str]:
+    rows = read_csv(results / "time_shift.csv")
+    lines = [
         "## Time-dependent preference shift (Figures 5.10/5.11, 5.16/5.17)",
         "",
         "Final cumulative return (mean over episodes) per period and sequence.",
@@ -139,38 +129,39 @@ def write_report(out: Path, experiment: str, env_id: str, budget: str, b, timing
         "| period P | sequence | GPB PPO | standard PPO |",
         "|---|---|---|---|",
     ]
-    ts = read_csv(results / "time_shift.csv")
-    last = max(r["step"] for r in ts)
-    finals = {}
-    for r in ts:
+    last = max(r["step"] for r in rows)
+    finals: dict[tuple, dict] = {}
+    for r in rows:
         if r["step"] == last:
-            finals.setdefault((int(r["period"]), int(r["sequence"])), {})[r["method"]] = r[
-                "cumulative_return"
-            ]
+            key = (int(r["period"]), int(r["sequence"]))
+            finals.setdefault(key, {})[r["method"]] = r["cumulative_return"]
     for (period, seq), m in sorted(finals.items(), key=lambda item: (-item[0][0], item[0][1])):
         lines.append(f"| {period} | {seq} | {_num(m.get('gpb'))} | {_num(m.get('ppo'))} |")
     lines.append("")
-    for p in figs:
-        if "time_shift" in p.name:
-            lines.append(f"![{p.stem}]({rel(p)})")
-    rs = read_csv(results / "region_shift.csv")
-    regions = sorted(
-        {k.split("_")[0] for k in rs[0] if k.startswith("region") and k.endswith("_0")}
-    )
-    k = len(_pref(rs[0], "objective"))
     lines += [
-        "",
+        f"![{p.stem}]({rel(p)})" for p in plots.plot_time_shift(results / "time_shift.csv", figures)
+    ]
+    return lines
+
+
+def _region_shift_section(results: Path) -> list[str]:
+    rows = read_csv(results / "region_shift.csv")
+    regions = sorted(
+        {k.split("_")[0] for k in rows[0] if k.startswith("region") and k.endswith("_0")}
+    )
+    k = len(_pref(rows[0], "objective"))
+    header = " | ".join(f"{r} rewards | {r} ratio" for r in regions)
+    lines = [
         "## Region-dependent shift with look-ahead (Tables 5.6-5.9, 5.13-5.16)",
         "",
         "M = 5 rollouts; the return weights each item by the preference of the region where "
-        "it was collected.",
+        "it was collected; ratio = collected / initially present in the region.",
         "",
-        "| L | objective rewards | return | "
-        + " | ".join(f"{r} rewards | {r} ratio" for r in regions)
-        + " | transitions | distinct prefs | thesis distinct |",
+        f"| L | objective rewards | return | {header} | transitions | distinct prefs | "
+        "thesis distinct |",
         "|---" * (6 + 2 * len(regions)) + "|",
     ]
-    for r in rs:
+    for r in rows:
         cells = [
             f"{int(r['L'])}",
             _fmt_pref([round(v, 2) for v in _pref(r, "objective")]),
@@ -186,6 +177,40 @@ def write_report(out: Path, experiment: str, env_id: str, budget: str, b, timing
             str(thesis_d) if thesis_d else "–",
         ]
         lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_report(out: Path, title: str, env_id: str, notes: list[str]) -> Path:
+    """Draw ``out/report.md`` and ``out/figures/`` from whichever results exist in
+    ``out/results`` (a section per protocol); ``notes`` are listed under the title."""
+    out = Path(out)
+    results, figures = out / "results", out / "figures"
+    rel = lambda p: os.path.relpath(p, out)  # noqa: E731
+    lines = [
+        f"# {title}",
+        "",
+        f"- gpbppo {__version__}, {time.strftime('%Y-%m-%d')}, machine: {machine()}",
+        *[f"- {n}" for n in notes],
+        "- Returns are undiscounted sums of `w . r_t`, mean ± std over episodes, actions "
+        "sampled from the policy. The ceiling is the exact upper bound of SPEC §5.",
+        "",
+    ]
+    sections = [
+        ("compare.json", lambda: _compare_section(results, figures, rel, env_id)),
+        ("front.json", lambda: _front_section(results, figures, rel)),
+        ("granularity.json", lambda: _granularity_section(results, figures, rel, env_id)),
+        ("time_shift.json", lambda: _time_shift_section(results, figures, rel)),
+        ("region_shift.json", lambda: _region_shift_section(results)),
+    ]
+    found = False
+    for name, section in sections:
+        if (results / name).exists():
+            lines += [*section(), ""]
+            found = True
+    if not found:
+        raise ValueError(
+            f"{results} holds no results files (run `gpbppo eval ... --out {results}`)"
+        )
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

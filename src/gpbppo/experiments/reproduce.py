@@ -11,6 +11,7 @@ from pathlib import Path
 from gpbppo.checkpoint import latest_checkpoint, read_checkpoint
 from gpbppo.experiments import protocols
 from gpbppo.experiments.report import write_report
+from gpbppo.experiments.results import read_json, write_json
 from gpbppo.policy import load_policy
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.preferences import SAMPLINGS, SELECTED_PREFERENCES
@@ -77,7 +78,8 @@ def reproduce(
     out = Path(out)
     models, results = out / "models", out / "results"
     results.mkdir(parents=True, exist_ok=True)
-    timings = {}
+    timings_file = results / "timings.json"
+    timings = read_json(timings_file).get("timings", {}) if timings_file.exists() else {}
 
     # ---------------------------------------------------------------- training
     start = time.perf_counter()
@@ -101,7 +103,10 @@ def reproduce(
     log(f"training standard PPO at {len(prefs)} preferences (one vmapped program)")
     ppo_policies = train_many(ppo_config, list(prefs), seed, ppo_dirs, progress=progress)
     baselines = dict(zip(prefs, ppo_policies, strict=True))
-    timings["training_s"] = time.perf_counter() - start
+    elapsed = time.perf_counter() - start
+    if "training_s" not in timings or elapsed > 10:  # a resumed run that trained nothing
+        timings["training_s"] = elapsed  # keeps the time of the run that did
+    write_json(timings_file, {"timings": timings})
 
     # -------------------------------------------------------------- protocols
     stages = [
@@ -138,4 +143,12 @@ def reproduce(
         t = time.perf_counter()
         stage()
         timings[f"{name}_s"] = time.perf_counter() - t
-    return write_report(out, experiment, env_id, budget, b, timings)
+        write_json(timings_file, {"timings": timings})
+    notes = [
+        f"budget `{budget}`: GPB PPO {b.gpb_steps:,} steps per granularity model, standard PPO "
+        f"{b.ppo_steps:,} steps per preference, learning rate {b.learning_rate:g} (the thesis: "
+        "9e6 steps at 3e-4)",
+        "wall-clock: " + ", ".join(f"{k.removesuffix('_s')} {v:.0f}s" for k, v in timings.items()),
+    ]
+    title = f"Reproduction of the thesis' {experiment} ({env_id})"
+    return write_report(out, title, env_id, notes)
