@@ -1,0 +1,5 @@
+import sys
+
+from gpbppo.cli import main
+
+sys.exit(main())

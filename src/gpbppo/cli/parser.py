@@ -1,0 +1,202 @@
+"""The ``gpbppo`` argument parser: one subparser per command, ``--help`` on every one."""
+
+from __future__ import annotations
+
+import argparse
+
+from gpbppo.cli import commands as c
+from gpbppo.preferences import SAMPLINGS
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(float(text))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from err
+    if value < 1 or value != float(text):
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from err
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gpbppo",
+        description="Generalized Preference-Based PPO: one policy for any preference over "
+        "objectives.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    q = sub.add_parser(
+        "quickstart",
+        help="train GPB PPO briefly on gather-2obj and evaluate it",
+        description="Train GPB PPO on gather-2obj (a few minutes on 2 CPU cores) "
+        "and print its return at the thesis' 10 preferences beside the ceiling.",
+    )
+    q.add_argument("--steps", type=_positive_int, default=500_000, help="training steps")
+    q.add_argument("--num-envs", type=_positive_int, default=16, help="parallel environments")
+    q.add_argument(
+        "--lr",
+        type=float,
+        default=1e-3,
+        help="initial learning rate (higher than Table A.1's 3e-4 for a short run)",
+    )
+    q.add_argument("--episodes", type=_positive_int, default=500, help="episodes per preference")
+    q.add_argument("--seed", type=_seed, default=0)
+    q.add_argument("--out", default="runs/quickstart", help="run directory")
+    q.add_argument("--quiet", action="store_true", help="no progress bars")
+    q.set_defaults(func=c.cmd_quickstart)
+
+    t = sub.add_parser(
+        "train",
+        help="train GPB PPO (or standard PPO with --preference)",
+        description="Train GPB PPO; with --preference, standard PPO at that fixed "
+        "preference (the same trainer).",
+    )
+    t.add_argument("--env", default="gather-2obj", help="environment id (gather-2obj, gather-3obj)")
+    t.add_argument(
+        "--steps", type=_positive_int, default=9_000_000, help="environment steps (accepts 9e6)"
+    )
+    t.add_argument("--seed", type=_seed, default=0)
+    t.add_argument("--out", default=None, help="run directory of a new run (e.g. runs/NAME)")
+    t.add_argument(
+        "--resume",
+        default=None,
+        metavar="RUN",
+        help="continue the run in this directory from its newest checkpoint",
+    )
+    t.add_argument(
+        "--preference", default=None, help="fixed preference, e.g. 0.7,0.3: trains standard PPO"
+    )
+    t.add_argument(
+        "--sampling",
+        choices=SAMPLINGS,
+        default="float",
+        help="training preference granularity (GPB PPO)",
+    )
+    t.add_argument("--num-envs", type=_positive_int, default=16, help="parallel environments")
+    t.add_argument("--lr", type=float, default=3e-4, help="initial learning rate")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=c.cmd_train)
+
+    e = sub.add_parser(
+        "evaluate",
+        help="mean ± std of return and objective rewards",
+        description="Evaluate a trained run at one or more preferences (default: "
+        "the thesis' selected preferences).",
+    )
+    e.add_argument("run", help="run directory or checkpoint file")
+    e.add_argument(
+        "--preference",
+        action="append",
+        default=None,
+        help="preference such as 0.7,0.3 (repeatable)",
+    )
+    e.add_argument("--episodes", type=_positive_int, default=1000)
+    e.add_argument("--seed", type=_seed, default=0)
+    e.add_argument("--greedy", action="store_true", help="take the most likely action")
+    e.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    e.set_defaults(func=c.cmd_evaluate)
+
+    p = sub.add_parser(
+        "play",
+        help="play one episode in the terminal (and save a GIF)",
+        description="Play one episode with a trained policy at a preference.",
+    )
+    p.add_argument("run", help="run directory or checkpoint file")
+    p.add_argument("--preference", required=True, help="preference such as 0.7,0.3")
+    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--greedy", action="store_true", help="take the most likely action")
+    p.add_argument("--gif", default=None, help="save the episode as an animated GIF")
+    p.add_argument("--delay", type=float, default=0.0, help="seconds between printed frames")
+    p.add_argument("--quiet", action="store_true", help="print only the summary")
+    p.set_defaults(func=c.cmd_play)
+
+    ev = sub.add_parser(
+        "eval",
+        help="run one evaluation protocol of the thesis (SPEC §4)",
+        description="Run one of the five evaluation protocols; results files "
+        "(CSV + JSON) go to --out.",
+    )
+    protocols = ev.add_subparsers(dest="protocol", required=True, metavar="PROTOCOL")
+    specs = {
+        "front": ("Pareto front over the 0.01 grid + hypervolume, EU, sparsity", 100),
+        "compare": ("GPB PPO vs standard PPO at the selected preferences", 1000),
+        "granularity": ("models trained with different sampling granularities", 100),
+        "time-shift": ("preference changing every P steps inside an episode", 200),
+        "region-shift": ("region preferences with look-ahead rollouts", 200),
+    }
+    for name, (text, episodes) in specs.items():
+        e2 = protocols.add_parser(name, help=text, description=text)
+        if name != "granularity":
+            e2.add_argument("run", help="GPB PPO run directory or checkpoint")
+        else:
+            e2.add_argument(
+                "--model",
+                action="append",
+                required=True,
+                metavar="NAME=RUN",
+                help="a model to compare, e.g. float=runs/gpb (repeatable)",
+            )
+        if name in ("compare", "time-shift"):
+            e2.add_argument(
+                "--ppo",
+                action="append",
+                default=None,
+                metavar="RUN",
+                help="standard PPO run (repeatable; keyed by its preference)",
+            )
+        if name == "region-shift":
+            e2.add_argument(
+                "--lookahead",
+                type=_positive_int,
+                nargs="+",
+                default=[1, 5, 10, 15],
+                help="look-ahead lengths L",
+            )
+            e2.add_argument("--rollouts", type=_positive_int, default=5, help="rollouts M")
+        e2.add_argument("--episodes", type=_positive_int, default=episodes)
+        e2.add_argument("--seed", type=_seed, default=0)
+        e2.add_argument("--out", required=True, help="results directory")
+        e2.set_defaults(func=c.cmd_eval)
+
+    r = sub.add_parser(
+        "reproduce",
+        help="train every model of a thesis experiment, run all protocols, write report.md",
+        description="Reproduce exp1 (gather-2obj) or exp2 (gather-3obj): models, "
+        "the five protocols, figures and DIR/report.md. Rerun with the same --out "
+        "to resume.",
+    )
+    r.add_argument("experiment", choices=["exp1", "exp2"])
+    r.add_argument("--out", required=True, help="study directory")
+    r.add_argument(
+        "--budget",
+        choices=["small", "full"],
+        default="small",
+        help="small: minutes on 2 cores; full: the thesis' Table A.1 budget",
+    )
+    r.add_argument("--seed", type=_seed, default=0)
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.set_defaults(func=c.cmd_reproduce)
+
+    rp = sub.add_parser(
+        "report",
+        help="draw DIR/report.md and figures from DIR/results",
+        description="Write DIR/report.md and DIR/figures/ from the results files "
+        "in DIR/results (a section for each protocol found).",
+    )
+    rp.add_argument("dir", help="directory holding results/ (e.g. the --out of reproduce)")
+    rp.add_argument("--env", default="gather-2obj", help="environment id (for thesis figures)")
+    rp.add_argument("--title", default=None)
+    rp.add_argument("--note", action="append", default=None, help="a line under the title")
+    rp.set_defaults(func=c.cmd_report)
+    return parser
