@@ -98,6 +98,10 @@ def read_checkpoint(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint file at {path}")
+    if not zipfile.is_zipfile(path):  # before np.load, which would try other formats
+        raise CheckpointError(
+            f"{path} is not a readable gpbppo checkpoint (not an .npz archive, or truncated)"
+        )
     try:
         with np.load(path, allow_pickle=False) as data:
             if META_KEY not in data.files:
