@@ -83,6 +83,7 @@ def reproduce(
 
     # ---------------------------------------------------------------- training
     start = time.perf_counter()
+    trained = False
     gpb = {}
     for sampling in SAMPLINGS:
         config = PPOConfig(
@@ -90,6 +91,7 @@ def reproduce(
         )
         run = models / f"gpb-{sampling}"
         if not _finished(run, config.num_updates):
+            trained = True
             log(f"training GPB PPO (sampling {sampling}) -> {run}")
             resume = run.exists() and any(run.glob("checkpoints/step_*.npz"))
             train(config, seed=seed, out=run, progress=progress, resume=resume)
@@ -100,12 +102,13 @@ def reproduce(
         env_id=env_id, total_steps=b.ppo_steps, learning_rate=b.learning_rate, preference=prefs[0]
     )
     ppo_dirs = [models / ("ppo-" + "-".join(f"{v:g}" for v in p)) for p in prefs]
-    log(f"training standard PPO at {len(prefs)} preferences (one vmapped program)")
+    if not all(_finished(d, ppo_config.num_updates) for d in ppo_dirs):
+        trained = True
+        log(f"training standard PPO at {len(prefs)} preferences (one vmapped program)")
     ppo_policies = train_many(ppo_config, list(prefs), seed, ppo_dirs, progress=progress)
     baselines = dict(zip(prefs, ppo_policies, strict=True))
-    elapsed = time.perf_counter() - start
-    if "training_s" not in timings or elapsed > 10:  # a resumed run that trained nothing
-        timings["training_s"] = elapsed  # keeps the time of the run that did
+    if trained:  # a rerun that only reloads models keeps the time of the run that trained
+        timings["training_s"] = time.perf_counter() - start
     write_json(timings_file, {"timings": timings})
 
     # -------------------------------------------------------------- protocols
