@@ -5,6 +5,18 @@ import pytest
 
 from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv, parse_layout
 
+# a network and batch small enough for fast tests of the trainer's mechanics
+TINY = dict(
+    total_steps=4096,
+    num_envs=4,
+    num_steps=16,
+    num_minibatches=2,
+    num_epochs=2,
+    conv_features=(8,),
+    trunk_features=16,
+    head_features=16,
+)
+
 
 def scene(text: str, num_objectives: int = 2, max_steps: int = 25, items_per_objective: int = 1):
     """(env, params, state) from an ASCII scene: '#' wall, 'A' agent, digits items."""

@@ -6,6 +6,7 @@ import zipfile
 import jax
 import numpy as np
 import pytest
+from conftest import TINY as TINY_BASE
 
 from gpbppo.checkpoint import (
     FORMAT_VERSION,
@@ -21,16 +22,7 @@ from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
 from gpbppo.training import train
 
-TINY = dict(
-    total_steps=256,
-    num_envs=4,
-    num_steps=16,
-    num_minibatches=2,
-    num_epochs=1,
-    conv_features=(8,),
-    trunk_features=16,
-    head_features=16,
-)
+TINY = {**TINY_BASE, "total_steps": 256, "num_epochs": 1}
 
 
 @pytest.fixture(scope="module")

@@ -5,24 +5,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import scene
+from conftest import TINY, scene
 
 from gpbppo.envs.gathering import EnvParams, GatheringEnv
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.policy import Policy
 from gpbppo.ppo import PPO, PPOConfig
 from gpbppo.ppo.train import make_network, make_train
-
-TINY = dict(
-    total_steps=4096,
-    num_envs=4,
-    num_steps=16,
-    num_minibatches=2,
-    num_epochs=2,
-    conv_features=(8,),
-    trunk_features=16,
-    head_features=16,
-)
 
 
 def rollout(ppo, runner, steps):

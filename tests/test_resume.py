@@ -13,22 +13,14 @@ import time
 import jax
 import numpy as np
 import pytest
+from conftest import TINY as TINY_BASE
 
 from gpbppo.checkpoint import latest_checkpoint, list_checkpoints, read_checkpoint
 from gpbppo.policy import load_policy
 from gpbppo.ppo import PPOConfig
 from gpbppo.training import TrainingDiverged, train
 
-TINY = dict(
-    total_steps=64 * 24,
-    num_envs=4,
-    num_steps=16,
-    num_minibatches=2,
-    num_epochs=2,
-    conv_features=(8,),
-    trunk_features=16,
-    head_features=16,
-)
+TINY = {**TINY_BASE, "total_steps": 64 * 24}
 
 SCRIPT = textwrap.dedent(
     """

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -44,28 +45,35 @@ class EpisodeResults:
         return rows
 
 
-def _episode_fn(policy: Policy, horizon: int, greedy: bool):
-    env, params = policy.env, policy.env_params
-    params = params.replace(max_steps=jnp.asarray(horizon, jnp.int32))
+@partial(jax.jit, static_argnames=("network", "env", "horizon", "greedy"))
+def _episode_batch(network, env, horizon, greedy, net_params, env_params, key, index, preferences):
+    """Summed reward vectors ``(B, K)`` of episodes ``index (B,)`` at ``preferences (B, K)``.
 
-    def episode(key: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
-        reset_key, key = jax.random.split(key)
-        obs, state = env.reset(reset_key, params)
+    A module-level jit keyed on the architecture (not on a closure) compiles once per network,
+    environment, horizon and batch shape, whatever policy's parameters are passed.
+    """
+    env_params = env_params.replace(max_steps=jnp.asarray(horizon, jnp.int32))
+
+    def episode(i, preference):
+        reset_key, key_i = jax.random.split(jax.random.fold_in(key, i))
+        obs, state = env.reset(reset_key, env_params)
 
         def step(carry, step_key):
             obs, state, total = carry
-            logits, _ = policy.network.apply(policy.params, obs[None], preference[None])
-            action = jnp.where(
-                greedy, jnp.argmax(logits[0]), jax.random.categorical(step_key, logits[0])
-            )
-            obs, state, reward, _, _ = env.step(step_key, state, action, params)
+            logits, _ = network.apply(net_params, obs[None], preference[None])
+            if greedy:
+                action = jnp.argmax(logits[0])
+            else:
+                action = jax.random.categorical(step_key, logits[0])
+            obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
             return (obs, state, total + reward), None
 
         total = jnp.zeros((env.num_objectives,), jnp.float32)
-        (_, _, total), _ = jax.lax.scan(step, (obs, state, total), jax.random.split(key, horizon))
+        carry = (obs, state, total)
+        (_, _, total), _ = jax.lax.scan(step, carry, jax.random.split(key_i, horizon))
         return total
 
-    return episode
+    return jax.vmap(episode)(index, preferences)
 
 
 def evaluate(
@@ -92,8 +100,20 @@ def evaluate(
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     horizon = int(policy.env_params.max_steps) if horizon is None else int(horizon)
     total = len(prefs) * num_episodes
-    episode = _episode_fn(policy, horizon, greedy)
-    run = jax.jit(jax.vmap(lambda i, w: episode(jax.random.fold_in(key, i), w)))
+
+    def run(index, preferences):
+        return _episode_batch(
+            policy.network,
+            policy.env,
+            horizon,
+            greedy,
+            policy.params,
+            policy.env_params,
+            key,
+            index,
+            preferences,
+        )
+
     flat_prefs = np.repeat(prefs, num_episodes, axis=0)
     batch_size = min(batch_size, total)
     outputs = []

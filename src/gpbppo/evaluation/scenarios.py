@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -51,6 +52,31 @@ def draw_sequences(candidates: np.ndarray, length: int, count: int, seed: int) -
     return np.asarray(out, np.float32)
 
 
+@partial(jax.jit, static_argnames=("network", "env", "greedy"))
+def _time_shift_batch(network, env, greedy, params_stack, env_params, prefs, index, keys):
+    """Rewards ``(E, T, K)`` and actions ``(E, T)``; compiled once per architecture and shape."""
+    horizon = prefs.shape[0]
+    env_params = env_params.replace(max_steps=jnp.asarray(horizon + 1, jnp.int32))
+
+    def episode(key):
+        reset_key, key = jax.random.split(key)
+        obs, state = env.reset(reset_key, env_params)
+
+        def step(carry, inputs):
+            obs, state = carry
+            w, i, step_key = inputs
+            params = jax.tree.map(lambda p: p[i], params_stack)
+            action = _act(network, params, obs, w, step_key, greedy)
+            obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
+            return (obs, state), (reward, action)
+
+        keys = jax.random.split(key, horizon)
+        _, (rewards, actions) = jax.lax.scan(step, (obs, state), (prefs, index, keys))
+        return rewards, actions
+
+    return jax.vmap(episode)(keys)
+
+
 def time_shift_rewards(
     network: ActorCritic,
     params_stack,
@@ -69,29 +95,16 @@ def time_shift_rewards(
     policy axis; a single GPB policy is a stack of one with index 0) and preference
     ``preferences[t]``. Episodes run ``T`` steps whatever the training horizon was.
     """
-    horizon = len(preferences)
-    env_params = env_params.replace(max_steps=jnp.asarray(horizon + 1, jnp.int32))
-    prefs = jnp.asarray(preferences, jnp.float32)
-    index = jnp.asarray(policy_index, jnp.int32)
-
-    def episode(key):
-        reset_key, key = jax.random.split(key)
-        obs, state = env.reset(reset_key, env_params)
-
-        def step(carry, inputs):
-            obs, state = carry
-            w, i, step_key = inputs
-            params = jax.tree.map(lambda p: p[i], params_stack)
-            action = _act(network, params, obs, w, step_key, greedy)
-            obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
-            return (obs, state), (reward, action)
-
-        keys = jax.random.split(key, horizon)
-        _, (rewards, actions) = jax.lax.scan(step, (obs, state), (prefs, index, keys))
-        return rewards, actions
-
-    keys = jax.random.split(key, num_episodes)
-    rewards, actions = jax.jit(jax.vmap(episode))(keys)
+    rewards, actions = _time_shift_batch(
+        network,
+        env,
+        greedy,
+        params_stack,
+        env_params,
+        jnp.asarray(preferences, jnp.float32),
+        jnp.asarray(policy_index, jnp.int32),
+        jax.random.split(key, num_episodes),
+    )
     return np.asarray(rewards), np.asarray(actions)
 
 
