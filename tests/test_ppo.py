@@ -148,3 +148,16 @@ def test_three_objectives_train_with_every_sampling(sampling):
         step = float(sampling)
         w = np.asarray(runner.preference)
         np.testing.assert_allclose(np.round(w / step) * step, w, atol=1e-6)
+
+
+def test_reward_normalisation_tracks_the_discounted_return():
+    ppo = PPO.create(PPOConfig(normalize_rewards=True, **TINY))
+    runner = ppo.init(jax.random.PRNGKey(0))
+    after, metrics = ppo.run(runner, 3)
+    stats = after.reward_stats
+    assert float(stats.count) > float(runner.reward_stats.count) + 3 * 64 - 1
+    assert float(stats.var) != 1.0 and np.isfinite(float(stats.var))
+    assert np.isfinite(np.asarray(metrics["losses/value_loss"])).all()
+    # the unnormalised trainer leaves the statistics untouched
+    plain, _ = PPO.create(PPOConfig(**TINY)).run(runner, 1)
+    assert float(plain.reward_stats.count) == float(runner.reward_stats.count)

@@ -147,9 +147,4 @@ class PPOConfig:
         return cls(**data)
 
 
-def default_config(**changes) -> PPOConfig:
-    """Table A.1 defaults with ``changes`` applied."""
-    return PPOConfig(**changes)
-
-
-__all__ = ["PPOConfig", "VALUE_LOSSES", "default_config"]
+__all__ = ["PPOConfig", "VALUE_LOSSES"]
