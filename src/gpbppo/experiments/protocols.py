@@ -40,6 +40,15 @@ REGION_SHIFT = {
 LOOKAHEADS = (1, 5, 10, 15)
 
 
+def _key(preference) -> tuple[float, ...]:
+    """A hashable preference, rounded so float32 and float64 copies of one point match."""
+    return tuple(round(float(v), 4) for v in preference)
+
+
+def _by_preference(baselines: dict[tuple, Policy] | None) -> dict[tuple, Policy]:
+    return {_key(p): policy for p, policy in (baselines or {}).items()}
+
+
 def _source(policy: Policy) -> str:
     return str(policy.meta.get("file", "in-memory"))
 
@@ -101,13 +110,11 @@ def compare(
     key = jax.random.PRNGKey(seed)
     rows = []
     gpb_results = evaluate(gpb, prefs, episodes, key)
+    match = _by_preference(baselines)
     for i, w in enumerate(prefs):
-        pref = tuple(round(float(v), 4) for v in w)
         entries = [("gpb", gpb_results.returns[i])]
-        if baselines:
-            match = {tuple(round(float(v), 4) for v in p): pol for p, pol in baselines.items()}
-            if pref in match:
-                entries.append(("ppo", evaluate(match[pref], w[None], episodes, key).returns[0]))
+        if _key(w) in match:
+            entries.append(("ppo", evaluate(match[_key(w)], w[None], episodes, key).returns[0]))
         bound = ceiling(gpb.env_id, w)
         for method, returns in entries:
             rows.append(
@@ -190,10 +197,16 @@ def time_shift(
     candidates = np.asarray(SELECTED_PREFERENCES[k], np.float32)
     methods = {"gpb": (jax.tree.map(lambda p: p[None], gpb.params), None)}
     if baselines:
-        keys = [tuple(round(float(v), 4) for v in p) for p in baselines]
-        order = [keys.index(tuple(round(float(v), 4) for v in c)) for c in candidates]
-        pols = list(baselines.values())
-        stack = jax.tree.map(lambda *xs: jnp.stack(xs), *[pols[i].params for i in order])
+        match = _by_preference(baselines)
+        missing = [list(c) for c in candidates if _key(c) not in match]
+        if missing:
+            raise ValueError(
+                f"time shift needs a standard PPO run at every selected preference; "
+                f"missing {missing}"
+            )
+        stack = jax.tree.map(
+            lambda *xs: jnp.stack(xs), *[match[_key(c)].params for c in candidates]
+        )
         methods["ppo"] = (stack, True)
     rows = []
     for period in setting["periods"]:
