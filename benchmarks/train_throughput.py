@@ -1,7 +1,13 @@
-"""Training throughput (environment steps/s) of GPB PPO at Table A.1 settings.
+"""Training throughput of GPB PPO (env steps/s, Table A.1 settings) against the PyTorch peer,
+and the achieved FLOP rate against this machine's measured fp32 matmul peak.
 
-Usage: python benchmarks/train_throughput.py [--env gather-2obj] [--updates 40]
-Prints one line per environment: compile time and steady-state steps/s (compile excluded).
+Usage: python benchmarks/train_throughput.py [--env gather-2obj gather-3obj] [--updates 40]
+           [--no-torch]
+
+For each environment, in one invocation: JAX steps/s (best of 3 timed calls of ``--updates``
+updates, compile excluded), the PyTorch reference's steps/s measured the same way (when
+``torch`` is installed: ``pip install torch==2.13.0``), their ratio, and XLA's FLOPs per
+training step with the GFLOP/s they imply as a fraction of the measured matmul peak.
 """
 
 from __future__ import annotations
@@ -10,38 +16,64 @@ import argparse
 import time
 
 import jax
+from common import (
+    best_time,
+    import_peers,
+    machine,
+    matmul_peak,
+    torch_available,
+    training_flops_per_step,
+)
 
 from gpbppo.ppo import PPO, PPOConfig
 
 
-def measure(env_id: str, updates: int, repeats: int = 3) -> tuple[float, float]:
+def jax_throughput(env_id: str, updates: int, repeats: int = 3) -> tuple[float, float, float]:
+    """``(steps/s, seconds of the first call incl. compile, FLOPs per step)``."""
     ppo = PPO.create(PPOConfig(env_id=env_id))
-    runner = ppo.init(jax.random.PRNGKey(0))
+    state = {"runner": ppo.init(jax.random.PRNGKey(0))}
+
+    def call():
+        state["runner"], _ = ppo.run(state["runner"], updates)
+        jax.block_until_ready(state["runner"].params)
+
     start = time.perf_counter()
-    runner, _ = ppo.run(runner, updates)
-    jax.block_until_ready(runner.params)
+    call()
     compile_s = time.perf_counter() - start
-    best = 0.0
-    for _ in range(repeats):
-        start = time.perf_counter()
-        runner, _ = ppo.run(runner, updates)
-        jax.block_until_ready(runner.params)
-        best = max(best, updates * ppo.config.batch_size / (time.perf_counter() - start))
-    return compile_s, best
+    seconds = best_time(call, repeats)
+    flops = training_flops_per_step(ppo, state["runner"])
+    return updates * ppo.config.batch_size / seconds, compile_s, flops
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", nargs="+", default=["gather-2obj", "gather-3obj"])
     parser.add_argument("--updates", type=int, default=40)
+    parser.add_argument("--no-torch", action="store_true", help="skip the PyTorch reference")
     args = parser.parse_args()
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {jax.device_count()} device(s)")
+    print(machine())
+    peak = matmul_peak()
+    print(f"fp32 matmul peak (jnp.dot, square 1024-3072): {peak:,.0f} GFLOP/s")
+    use_torch = not args.no_torch and torch_available()
+    if use_torch:
+        import_peers()
+        import torch
+        import torch_ppo
+
+        print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    elif not args.no_torch:
+        print("torch not installed (pip install torch==2.13.0): JAX figures only")
     for env_id in args.env:
-        compile_s, sps = measure(env_id, args.updates)
-        print(
-            f"{env_id}: {sps:,.0f} training steps/s (best of 3 x {args.updates} updates; "
-            f"first call incl. compile {compile_s:.1f}s)"
+        sps, compile_s, flops = jax_throughput(env_id, args.updates)
+        gflops = sps * flops / 1e9
+        line = (
+            f"{env_id}: JAX {sps:,.0f} steps/s (first call {compile_s:.1f}s); "
+            f"{flops / 1e6:.1f} MFLOP/step -> {gflops:.0f} GFLOP/s = {gflops / peak:.0%} of peak"
         )
+        if use_torch:
+            torch_sps = torch_ppo.train_throughput(env_id, updates=args.updates)
+            line += f"; PyTorch {torch_sps:,.0f} steps/s; ratio JAX/PyTorch {sps / torch_sps:.2f}x"
+        print(line, flush=True)
 
 
 if __name__ == "__main__":

@@ -1,26 +1,56 @@
-"""The actor-critic: the shifted-slice convolution equals lax.conv; shapes and conditioning."""
+"""The actor-critic: conv3x3 and its hand-written gradient equal lax.conv's; shapes and conditioning."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from gpbppo.networks import ActorCritic, Conv3x3, init_params
+from gpbppo.networks import ActorCritic, Conv3x3, conv3x3, init_params
+
+
+def _reference_conv(x, kernel):
+    return jax.lax.conv_general_dilated(
+        x, kernel, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
+    )
 
 
 def test_conv3x3_equals_lax_conv():
     x = jax.random.normal(jax.random.PRNGKey(0), (2, 6, 5, 4))
     module = Conv3x3(7)
     params = module.init(jax.random.PRNGKey(1), x)
+    kernel, bias = params["params"]["kernel"], params["params"]["bias"]
+    assert kernel.shape == (3, 3, 4, 7) and bias.shape == (7,)
     ours = module.apply(params, x)
-    kernel = params["params"]["Dense_0"]["kernel"].reshape(3, 3, 4, 7)
-    bias = params["params"]["Dense_0"]["bias"]
-    reference = (
-        jax.lax.conv_general_dilated(
-            x, kernel, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
-        )
-        + bias
+    np.testing.assert_allclose(
+        np.asarray(ours), np.asarray(_reference_conv(x, kernel) + bias), atol=1e-5
     )
-    np.testing.assert_allclose(np.asarray(ours), np.asarray(reference), atol=1e-5)
+
+
+@pytest.mark.parametrize("shape", [(3, 8, 8, 6), (2, 10, 7, 32), (1, 4, 4, 1)])
+def test_conv3x3_gradients_equal_autodiff_of_lax_conv(shape):
+    """The custom VJP (input and kernel gradients), also under jit inside lax.scan."""
+    x = jax.random.normal(jax.random.PRNGKey(0), shape)
+    kernel = jax.random.normal(jax.random.PRNGKey(1), (3, 3, shape[-1], 5))
+    weights = jax.random.normal(jax.random.PRNGKey(2), (*shape[:-1], 5))
+
+    def loss(conv):
+        return lambda x, k: jnp.sum(jnp.tanh(conv(x, k)) * weights)
+
+    expected = jax.grad(loss(_reference_conv), argnums=(0, 1))(x, kernel)
+    ours = jax.grad(loss(conv3x3), argnums=(0, 1))(x, kernel)
+
+    @jax.jit
+    def in_scan(x, k):
+        def body(carry, _):
+            grads = jax.grad(loss(conv3x3), argnums=(0, 1))(x, k)
+            return carry, grads
+
+        return jax.lax.scan(body, 0.0, None, 2)[1]
+
+    scanned = jax.tree.map(lambda g: g[1], in_scan(x, kernel))
+    for got in (ours, scanned):
+        for a, b in zip(got, expected, strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)
 
 
 def test_actor_critic_shapes_and_preference_conditioning():

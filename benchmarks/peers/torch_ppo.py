@@ -134,8 +134,7 @@ class Agent(nn.Module):
 def load_flax_params(agent: Agent, params: dict) -> Agent:
     """Copy the parameters of a ``gpbppo.networks.ActorCritic`` (flax) into ``agent``.
 
-    Flax's ``Conv3x3`` kernel is ``(9 C, F)`` in (dy, dx, c) order, i.e. ``reshape(3, 3, C, F)``
-    is HWIO; the trunk's dense kernel reads the conv output flattened as (h, w, c), where
+    Flax's ``Conv3x3`` kernel is HWIO ``(3, 3, C, F)``; torch's is OIHW. The trunk's dense kernel reads the conv output flattened as (h, w, c), where
     ``nn.Flatten`` after NCHW convs gives (c, h, w).
     """
     p = params.get("params", params)
@@ -146,11 +145,9 @@ def load_flax_params(agent: Agent, params: dict) -> Agent:
 
     with torch.no_grad():
         for conv, name in ((conv1, "Conv3x3_0"), (conv2, "Conv3x3_1")):
-            kernel = np.asarray(p[name]["Dense_0"]["kernel"])
-            features = kernel.shape[1]
-            hwio = kernel.reshape(3, 3, -1, features)
+            hwio = np.asarray(p[name]["kernel"])
             conv.weight.copy_(t(hwio.transpose(3, 2, 0, 1)))
-            conv.bias.copy_(t(p[name]["Dense_0"]["bias"]))
+            conv.bias.copy_(t(p[name]["bias"]))
         kernel = np.asarray(p["Dense_0"]["kernel"])  # (H W C, 128)
         h, w, _ = agent.observation_shape
         chw = kernel.reshape(h, w, conv2.out_channels, -1).transpose(2, 0, 1, 3)

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 
 FORMAT = "gpbppo-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: conv kernels stored (3, 3, C, F) under Conv3x3_i/kernel
 META_KEY = "__meta__"
 CHECKPOINT_DIR = "checkpoints"
 

@@ -25,23 +25,55 @@ def augment(obs: jax.Array, preference: jax.Array) -> jax.Array:
     return jnp.concatenate([obs, planes.astype(obs.dtype)], axis=-1)
 
 
-def shifted_patches(x: jax.Array) -> jax.Array:
-    """3x3 "same" neighbourhoods as channels: ``(B, H, W, C) -> (B, H, W, 9 C)``.
+_DIMENSIONS = ("NHWC", "HWIO", "NHWC")
 
-    Why: on XLA:CPU the gradient of ``lax.conv`` inside ``lax.scan`` is ~10x slower than a
-    dense layer over these nine shifted slices, which computes exactly the same convolution.
+
+def _conv(x: jax.Array, kernel: jax.Array, padding: str) -> jax.Array:
+    return jax.lax.conv_general_dilated(x, kernel, (1, 1), padding, dimension_numbers=_DIMENSIONS)
+
+
+@jax.custom_vjp
+def conv3x3(x: jax.Array, kernel: jax.Array) -> jax.Array:
+    """3x3, stride-1, zero-padded ("SAME") convolution: ``x (B, H, W, C)``, ``kernel (3, 3, C,
+    F)`` (HWIO) -> ``(B, H, W, F)``, with a hand-written gradient.
+
+    Why a custom VJP: inside ``lax.scan`` XLA:CPU runs autodiff's batch-grouped kernel-gradient
+    convolution on a slow path (measured ~40x slower than the same op outside the loop, 95 ms
+    vs 2.3 ms at B=128, 8x8x32). The input gradient stays a convolution; the kernel gradient
+    is one matmul over channel-major patches (see ``_conv3x3_backward``). Training steps/s vs
+    the earlier shifted-slice ("im2col") network: ~1.5x on gather-2obj, ~1.6x on gather-3obj.
     """
-    height, width = x.shape[-3], x.shape[-2]
-    padded = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
-    views = [padded[:, dy : dy + height, dx : dx + width, :] for dy in range(3) for dx in range(3)]
-    return jnp.concatenate(views, axis=-1)
+    return _conv(x, kernel, "SAME")
+
+
+def _conv3x3_forward(x, kernel):
+    return _conv(x, kernel, "SAME"), (x, kernel)
+
+
+def _conv3x3_backward(residuals, grad):
+    x, kernel = residuals
+    _, height, width, channels = x.shape
+    # d/dx: correlation with the spatially flipped kernel, input/output channels swapped
+    grad_x = _conv(grad, jnp.flip(kernel, (0, 1)).transpose(0, 1, 3, 2), "SAME")
+    # d/dkernel[dy, dx, c, f] = sum_{b,h,w} x_pad[b, h + dy, w + dx, c] grad[b, h, w, f]:
+    # patches laid out (9 C, B H W) make it one plain (9C, BHW) @ (BHW, F) matmul, which
+    # measured faster than the same contraction as a convolution or over (BHW, 9C) patches.
+    padded = jnp.pad(x.transpose(3, 0, 1, 2), ((0, 0), (0, 0), (1, 1), (1, 1)))  # (C,B,H+2,W+2)
+    patches = jnp.stack(
+        [padded[:, :, dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
+    )  # (9, C, B, H, W)
+    grad_kernel = patches.reshape(9 * channels, -1) @ grad.reshape(-1, grad.shape[-1])
+    return grad_x, grad_kernel.reshape(3, 3, channels, -1)
+
+
+conv3x3.defvjp(_conv3x3_forward, _conv3x3_backward)
 
 
 class Conv3x3(nn.Module):
-    """A 3x3, stride-1, zero-padded convolution computed as one matmul over shifted slices.
+    """A 3x3, stride-1, zero-padded convolution with bias (``conv3x3``); kernel ``(3, 3, C, F)``.
 
-    The kernel is stored as ``(9 C, features)`` in (dy, dx, c) order, so
-    ``kernel.reshape(3, 3, C, features)`` is the equivalent ``lax.conv`` HWIO kernel.
+    The orthogonal initialiser treats the kernel as ``(9 C, F)``, as for a dense layer over the
+    flattened 3x3 neighbourhood.
     """
 
     features: int
@@ -49,7 +81,9 @@ class Conv3x3(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        return nn.Dense(self.features, kernel_init=self.kernel_init)(shifted_patches(x))
+        kernel = self.param("kernel", self.kernel_init, (3, 3, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return conv3x3(x, kernel) + bias
 
 
 class ActorCritic(nn.Module):

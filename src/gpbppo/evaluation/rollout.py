@@ -83,7 +83,7 @@ def evaluate(
     key: jax.Array,
     horizon: int | None = None,
     greedy: bool = False,
-    batch_size: int = 8192,
+    batch_size: int = 1024,
     progress: bool = False,
 ) -> EpisodeResults:
     """Run ``num_episodes`` episodes at each preference ``(P, K)``; returns per-episode results.

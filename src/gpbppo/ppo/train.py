@@ -189,9 +189,9 @@ class PPO:
         log_prob = jnp.take_along_axis(
             jax.nn.log_softmax(logits), action[:, None], axis=-1
         ).squeeze(-1)
-        obs, env_state, reward, terminated, truncated, final_obs = jax.vmap(
-            self.env.step_autoreset, in_axes=(0, 0, 0, None)
-        )(jax.random.split(step_key, c.num_envs), runner.env_state, action, self.env_params)
+        obs, env_state, reward, terminated, truncated, final_obs = self.env.step_autoreset_batch(
+            jax.random.split(step_key, c.num_envs), runner.env_state, action, self.env_params
+        )
         done = terminated | truncated
 
         episode_return = runner.episode_return + scalarize(reward, runner.preference)
@@ -248,6 +248,19 @@ class PPO:
         stats = RewardStats(mean=mean, var=m2 / total, count=total, discounted=discounted)
         return stats, traj.reward / jnp.sqrt(stats.var + 1e-8)
 
+    def values(self, params: dict, obs: jax.Array, preference: jax.Array) -> jax.Array:
+        """Critic values ``(T, N, K)`` of a whole rollout's observations ``(T, N, H, W, C)``.
+
+        Evaluated one minibatch-sized chunk at a time: the conv trunk's patch tensor for the
+        whole rollout does not fit in cache, and one big pass was ~4x slower per sample.
+        """
+        c = self.config
+        flat = lambda x: x.reshape(-1, c.minibatch_size, *x.shape[2:])  # noqa: E731
+        _, values = jax.lax.map(
+            lambda xs: self.network.apply(params, *xs), (flat(obs), flat(preference))
+        )
+        return values.reshape(*obs.shape[:2], -1)
+
     # --------------------------------------------------------------- losses
     def loss(self, params: dict, batch: Minibatch) -> tuple[jax.Array, dict]:
         c = self.config
@@ -275,6 +288,15 @@ class PPO:
             "losses/clipfrac": clipfrac,
         }
 
+    def minibatch_step(
+        self, carry: tuple[dict, optax.OptState], minibatch: Minibatch
+    ) -> tuple[tuple[dict, optax.OptState], dict]:
+        """One gradient step on one minibatch: ``(params, opt_state) -> (params', opt_state')``."""
+        params, opt_state = carry
+        grads, info = jax.grad(self.loss, has_aux=True)(params, minibatch)
+        updates, opt_state = self.optimizer.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state), info
+
     # --------------------------------------------------------------- update
     def update(self, runner: RunnerState, _=None) -> tuple[RunnerState, dict]:
         """One PPO update: roll out, compute GAE, run the epochs. Returns scalar metrics."""
@@ -284,7 +306,7 @@ class PPO:
         reward_stats, rewards = runner.reward_stats, traj.reward
         if c.normalize_rewards:
             reward_stats, rewards = self._normalize_rewards(reward_stats, traj)
-        _, next_values = self.network.apply(runner.params, traj.next_obs, traj.preference)
+        next_values = self.values(runner.params, traj.next_obs, traj.preference)
         advantages, targets = gae(
             rewards, traj.value, next_values, traj.terminated, traj.done, c.gamma, c.gae_lambda
         )  # (T, N, K): per-objective; w . A_vec is the scalarised GAE
@@ -299,18 +321,12 @@ class PPO:
         batch = jax.tree.map(lambda x: x.reshape(c.batch_size, *x.shape[2:]), batch)
 
         def epoch(carry, key):
-            def minibatch_step(carry, minibatch):
-                params, opt_state = carry
-                grads, info = jax.grad(self.loss, has_aux=True)(params, minibatch)
-                updates, opt_state = self.optimizer.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), info
-
             order = jax.random.permutation(key, c.batch_size)
             minibatches = jax.tree.map(
                 lambda x: x[order].reshape(c.num_minibatches, c.minibatch_size, *x.shape[1:]),
                 batch,
             )
-            return jax.lax.scan(minibatch_step, carry, minibatches)
+            return jax.lax.scan(self.minibatch_step, carry, minibatches)
 
         key, epoch_key = jax.random.split(runner.key)
         (params, opt_state), info = jax.lax.scan(

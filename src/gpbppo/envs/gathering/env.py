@@ -34,6 +34,25 @@ ACTION_NAMES = (
 )
 
 
+def top_indices(scores: jax.Array, k: int) -> jax.Array:
+    """Indices ``(k,)`` of the ``k`` largest of ``scores (n,)``, largest first.
+
+    Equal to ``lax.top_k(scores, k)[1]`` for distinct scores, computed by ``k`` argmax passes:
+    XLA:CPU sorts a batch one row at a time, and under ``vmap`` over thousands of envs that
+    sort cost ~50x the rest of the step.
+    """
+    positions = jnp.arange(scores.shape[-1])
+
+    def pick(i, carry):
+        remaining, chosen = carry
+        best = jnp.argmax(remaining).astype(jnp.int32)
+        remaining = jnp.where(positions == best, -jnp.inf, remaining)
+        return remaining, chosen.at[i].set(best)
+
+    _, chosen = jax.lax.fori_loop(0, k, pick, (scores, jnp.zeros((k,), jnp.int32)), unroll=True)
+    return chosen
+
+
 @dataclass(frozen=True)
 class GatheringEnv:
     """Static structure of a gathering environment (fixes every array shape).
@@ -71,7 +90,7 @@ class GatheringEnv:
         cells = self.height * self.width
         scores = jax.random.uniform(key, (cells,))
         scores = jnp.where(params.walls.reshape(-1), -1.0, scores)
-        _, chosen = jax.lax.top_k(scores, 1 + self.num_items)  # (1 + K n,)
+        chosen = top_indices(scores, 1 + self.num_items)  # (1 + K n,)
         types = jnp.repeat(
             jnp.arange(1, self.num_objectives + 1, dtype=jnp.int32), self.items_per_objective
         )
@@ -137,6 +156,31 @@ class GatheringEnv:
         state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
         obs = jnp.where(done, reset_obs, final_obs)
         return obs, state, reward, terminated, truncated, final_obs
+
+    def step_autoreset_batch(
+        self, keys: jax.Array, states: EnvState, actions: jax.Array, params: EnvParams
+    ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, jax.Array]:
+        """``step_autoreset`` over a batch of envs (leading axis ``N`` on every argument but
+        ``params``), with the same results as ``jax.vmap(step_autoreset)``.
+
+        Why not that vmap: it computes a reset for every env on every step and keeps it only
+        where the episode ended. Here resets are computed only on steps where some env ended
+        (``lax.cond``); envs that start together and share a horizon reset once per episode.
+        """
+        split = jax.vmap(jax.random.split)(keys)  # (N, 2, key): as step_autoreset splits
+        step_keys, reset_keys = split[:, 0], split[:, 1]
+        final_obs, next_states, reward, terminated, truncated = jax.vmap(
+            self.step, in_axes=(0, 0, 0, None)
+        )(step_keys, states, actions, params)
+        done = terminated | truncated
+
+        def reset_done(_):
+            reset_obs, reset_states = jax.vmap(self.reset, in_axes=(0, None))(reset_keys, params)
+            where = lambda r, s: jnp.where(done.reshape(-1, *[1] * (s.ndim - 1)), r, s)  # noqa: E731
+            return where(reset_obs, final_obs), jax.tree.map(where, reset_states, next_states)
+
+        obs, states = jax.lax.cond(done.any(), reset_done, lambda _: (final_obs, next_states), None)
+        return obs, states, reward, terminated, truncated, final_obs
 
     # ------------------------------------------------------------ observation
     def observe(self, state: EnvState, params: EnvParams) -> jax.Array:

@@ -1,0 +1,102 @@
+"""Shared helpers of the benchmark scripts: timing, the machine line, the fp32 matmul peak.
+
+Every script imports this module from its own folder (``benchmarks/`` is not a package).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+PEERS = Path(__file__).resolve().parent / "peers"
+
+
+def best_time(fn: Callable[[], object], repeats: int = 3) -> float:
+    """Seconds of the fastest of ``repeats`` calls of ``fn`` (which must block on its result)."""
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def machine() -> str:
+    """One line naming the machine and the JAX backend the figures come from."""
+    device = jax.devices()[0]
+    kind = getattr(device, "device_kind", device.platform)
+    return (
+        f"{platform.machine()}, {os.cpu_count()} CPU cores, jax {jax.__version__} "
+        f"{device.platform} ({kind}), python {platform.python_version()}"
+    )
+
+
+def matmul_peak(sizes: tuple[int, ...] = (1024, 2048, 3072), repeats: int = 5) -> float:
+    """Measured fp32 matmul rate in GFLOP/s: the best over square sizes of ``jnp.dot``."""
+    best = 0.0
+    for n in sizes:
+        a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
+        b = jax.random.normal(jax.random.PRNGKey(1), (n, n), jnp.float32)
+        dot = jax.jit(jnp.dot)
+        dot(a, b).block_until_ready()
+        seconds = best_time(lambda: dot(a, b).block_until_ready(), repeats)  # noqa: B023
+        best = max(best, 2 * n**3 / seconds / 1e9)
+    return best
+
+
+def import_peers():
+    """Put ``benchmarks/peers`` on ``sys.path`` (the PyTorch reference lives there)."""
+    if str(PEERS) not in sys.path:
+        sys.path.insert(0, str(PEERS))
+
+
+def torch_available() -> bool:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _flops(fn: Callable, *args) -> float:
+    """FLOPs of one call of ``fn(*args)`` from XLA's cost analysis of the compiled program."""
+    analysis = jax.jit(fn).lower(*args).compile().cost_analysis()
+    if isinstance(analysis, list):  # older jax returns one dict per device
+        analysis = analysis[0]
+    return float(analysis["flops"])
+
+
+def training_flops_per_step(ppo, runner) -> float:
+    """FLOPs per environment step of one PPO update, from XLA's cost analysis.
+
+    XLA counts a loop body once, so the update is costed from its loop-free parts: the
+    rollout step (policy forward + env step) ``num_steps`` times, the bootstrap value pass
+    over the rollout, and the minibatch gradient step ``num_epochs * num_minibatches`` times.
+    """
+    from gpbppo.ppo.train import Minibatch
+
+    c = ppo.config
+    k = ppo.env.num_objectives
+    rollout = _flops(lambda r: ppo._env_step(r, None), runner)
+    obs = jnp.zeros((c.batch_size, *ppo.env.observation_shape), jnp.float32)
+    prefs = jnp.full((c.batch_size, k), 1.0 / k, jnp.float32)
+    values = _flops(lambda p, o, w: ppo.network.apply(p, o, w), runner.params, obs, prefs)
+    m = c.minibatch_size
+    minibatch = Minibatch(
+        obs=obs[:m],
+        action=jnp.zeros((m,), jnp.int32),
+        log_prob=jnp.zeros((m,), jnp.float32),
+        preference=prefs[:m],
+        advantage=jnp.zeros((m,), jnp.float32),
+        target=jnp.zeros((m, k), jnp.float32),
+    )
+    step = _flops(ppo.minibatch_step, (runner.params, runner.opt_state), minibatch)
+    per_update = c.num_steps * rollout + values + c.num_epochs * c.num_minibatches * step
+    return per_update / c.batch_size
