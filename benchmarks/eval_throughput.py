@@ -8,6 +8,9 @@ initialised network shared by both implementations (its weights copied into the 
 module). The PyTorch reference is timed two ways, in the same invocation:
   - per preference (CleanRL style: one vectorised env of ``episodes`` envs per preference),
   - all episodes of the sweep as one batch (the strongest NumPy/PyTorch formulation).
+Also printed: the network's FLOPs per episode (XLA cost analysis of one forward pass, times
+the horizon) and the episodes/s the measured fp32 matmul peak allows at that cost, a ceiling
+no implementation of this network on this machine can pass.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import argparse
 import time
 
 import jax
-from common import import_peers, machine, torch_available
+from common import _flops, import_peers, machine, matmul_peak, torch_available
 
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.policy import policy_from_params
@@ -42,6 +45,8 @@ def main() -> None:
         import_peers()
         import torch_ppo
 
+    peak = matmul_peak()
+    print(f"fp32 matmul peak (jnp.dot, square 1024-3072): {peak:,.0f} GFLOP/s")
     for env_id, episodes in (
         ("gather-2obj", args.episodes_2obj),
         ("gather-3obj", args.episodes_3obj),
@@ -55,7 +60,15 @@ def main() -> None:
         evaluate(policy, prefs, episodes, jax.random.PRNGKey(0))  # compile
         seconds = timed(lambda: evaluate(policy, prefs, episodes, jax.random.PRNGKey(1)))  # noqa: B023
         jax_eps = total / seconds
-        line = f"{env_id}, {len(prefs)} preferences x {episodes} episodes: JAX {jax_eps:,.0f} episodes/s"
+        obs = jax.numpy.zeros((1, *ppo.env.observation_shape))
+        forward = _flops(ppo.network.apply, params, obs, jax.numpy.asarray(prefs[:1]))
+        per_episode = forward * int(policy.env_params.max_steps)
+        ceiling = peak * 1e9 / per_episode
+        line = (
+            f"{env_id}, {len(prefs)} preferences x {episodes} episodes: JAX {jax_eps:,.0f} "
+            f"episodes/s ({per_episode / 1e6:.0f} MFLOP/episode; the matmul peak allows at most "
+            f"{ceiling:,.0f} episodes/s)"
+        )
         if use_torch:
             import torch
 
@@ -71,7 +84,8 @@ def main() -> None:
                 f"; PyTorch per preference {total / per_pref:,.0f} episodes/s "
                 f"(ratio {jax_eps * per_pref / total:.1f}x), "
                 f"PyTorch one batch {total / batched:,.0f} episodes/s "
-                f"(ratio {jax_eps * batched / total:.1f}x)"
+                f"(ratio {jax_eps * batched / total:.1f}x); peak-FLOP ceiling / PyTorch "
+                f"per preference {ceiling * per_pref / total:.1f}x"
             )
         print(line, flush=True)
 

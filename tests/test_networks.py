@@ -63,3 +63,27 @@ def test_actor_critic_shapes_and_preference_conditioning():
     # a different preference changes the critic's output for the same observation
     _, values_other = net.apply(params, obs, jnp.broadcast_to(jnp.array([1.0, 0, 0]), (4, 7, 3)))
     assert not np.allclose(np.asarray(values), np.asarray(values_other))
+
+
+@pytest.mark.parametrize("batched", [(True, True), (True, False), (False, True)])
+def test_conv3x3_under_vmap_equals_one_call_per_item(batched):
+    """vmapped training runs (batched kernels) and vmapped episodes (one kernel) both batch."""
+    runs = 3
+    xs = jax.random.normal(jax.random.PRNGKey(0), (runs, 2, 5, 4, 3))
+    kernels = jax.random.normal(jax.random.PRNGKey(1), (runs, 3, 3, 3, 6))
+    x_axis, k_axis = (0 if batched[0] else None), (0 if batched[1] else None)
+    x_in, k_in = (xs if batched[0] else xs[0]), (kernels if batched[1] else kernels[0])
+
+    def loss(x, k):
+        return jnp.sum(jnp.sin(conv3x3(x, k)))
+
+    value_and_grads = jax.vmap(jax.value_and_grad(loss, argnums=(0, 1)), (x_axis, k_axis))
+    values, (grad_x, grad_k) = jax.jit(value_and_grads)(x_in, k_in)
+    for i in range(runs):
+        x_i, k_i = (xs[i] if batched[0] else xs[0]), (kernels[i] if batched[1] else kernels[0])
+        expected_value, (ex, ek) = jax.value_and_grad(
+            lambda x, k: jnp.sum(jnp.sin(_reference_conv(x, k))), argnums=(0, 1)
+        )(x_i, k_i)
+        np.testing.assert_allclose(values[i], expected_value, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(grad_x[i], ex, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(grad_k[i], ek, rtol=1e-4, atol=1e-4)

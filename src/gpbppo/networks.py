@@ -28,8 +28,27 @@ def augment(obs: jax.Array, preference: jax.Array) -> jax.Array:
 _DIMENSIONS = ("NHWC", "HWIO", "NHWC")
 
 
-def _conv(x: jax.Array, kernel: jax.Array, padding: str) -> jax.Array:
-    return jax.lax.conv_general_dilated(x, kernel, (1, 1), padding, dimension_numbers=_DIMENSIONS)
+@jax.custom_batching.custom_vmap
+def _conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
+    """``lax.conv``, stride 1, "SAME" padding, NHWC x HWIO -> NHWC; batched by ``_vmap_conv``."""
+    return jax.lax.conv_general_dilated(x, kernel, (1, 1), "SAME", dimension_numbers=_DIMENSIONS)
+
+
+@_conv.def_vmap
+def _vmap_conv(axis_size, in_batched, x, kernel):
+    """vmap of a convolution: a batch of inputs with one kernel folds into the conv's own batch
+    dimension; a batch of kernels (vmapped training runs) is mapped one kernel at a time.
+
+    Why: vmap's default turns per-run kernels into one grouped convolution, which XLA:CPU runs
+    on a slow path (ten vmapped runs trained at 0.3x the speed of the same runs in sequence).
+    """
+    x_batched, kernel_batched = in_batched
+    if not kernel_batched:
+        out = _conv(x.reshape(-1, *x.shape[2:]), kernel)
+        return out.reshape(axis_size, -1, *out.shape[1:]), True
+    if not x_batched:
+        x = jnp.broadcast_to(x, (axis_size, *x.shape))
+    return jax.lax.map(lambda pair: _conv(*pair), (x, kernel)), True
 
 
 @jax.custom_vjp
@@ -43,27 +62,44 @@ def conv3x3(x: jax.Array, kernel: jax.Array) -> jax.Array:
     is one matmul over channel-major patches (see ``_conv3x3_backward``). Training steps/s vs
     the earlier shifted-slice ("im2col") network: ~1.5x on gather-2obj, ~1.6x on gather-3obj.
     """
-    return _conv(x, kernel, "SAME")
+    return _conv(x, kernel)
 
 
 def _conv3x3_forward(x, kernel):
-    return _conv(x, kernel, "SAME"), (x, kernel)
+    return _conv(x, kernel), (x, kernel)
 
 
-def _conv3x3_backward(residuals, grad):
-    x, kernel = residuals
+@jax.custom_batching.custom_vmap
+def _kernel_gradient(x: jax.Array, grad: jax.Array) -> jax.Array:
+    """``(3, 3, C, F)``: d/dkernel[dy, dx, c, f] = sum_{b,h,w} x_pad[b, h+dy, w+dx, c] grad[b, h, w, f].
+
+    Patches laid out ``(9 C, B H W)`` make it one plain ``(9C, BHW) @ (BHW, F)`` matmul, which
+    measured faster than the same contraction as a convolution or over ``(BHW, 9C)`` patches.
+    """
     _, height, width, channels = x.shape
-    # d/dx: correlation with the spatially flipped kernel, input/output channels swapped
-    grad_x = _conv(grad, jnp.flip(kernel, (0, 1)).transpose(0, 1, 3, 2), "SAME")
-    # d/dkernel[dy, dx, c, f] = sum_{b,h,w} x_pad[b, h + dy, w + dx, c] grad[b, h, w, f]:
-    # patches laid out (9 C, B H W) make it one plain (9C, BHW) @ (BHW, F) matmul, which
-    # measured faster than the same contraction as a convolution or over (BHW, 9C) patches.
     padded = jnp.pad(x.transpose(3, 0, 1, 2), ((0, 0), (0, 0), (1, 1), (1, 1)))  # (C,B,H+2,W+2)
     patches = jnp.stack(
         [padded[:, :, dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
     )  # (9, C, B, H, W)
     grad_kernel = patches.reshape(9 * channels, -1) @ grad.reshape(-1, grad.shape[-1])
-    return grad_x, grad_kernel.reshape(3, 3, channels, -1)
+    return grad_kernel.reshape(3, 3, channels, -1)
+
+
+@_kernel_gradient.def_vmap
+def _vmap_kernel_gradient(axis_size, in_batched, x, grad):
+    """One run at a time: batched, the patches' layout cost a transpose as large as the matmul."""
+    x, grad = (
+        a if batched else jnp.broadcast_to(a, (axis_size, *a.shape))
+        for a, batched in zip((x, grad), in_batched, strict=True)
+    )
+    return jax.lax.map(lambda pair: _kernel_gradient(*pair), (x, grad)), True
+
+
+def _conv3x3_backward(residuals, grad):
+    x, kernel = residuals
+    # d/dx: correlation with the spatially flipped kernel, input/output channels swapped
+    grad_x = _conv(grad, jnp.flip(kernel, (0, 1)).transpose(0, 1, 3, 2))
+    return grad_x, _kernel_gradient(x, grad)
 
 
 conv3x3.defvjp(_conv3x3_forward, _conv3x3_backward)
