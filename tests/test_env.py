@@ -243,3 +243,36 @@ def test_layout_parsing_errors():
         parse_layout("A.x")
     with pytest.raises(ValueError, match="digits only"):
         parse_regions("01\n0a")
+
+
+@pytest.mark.parametrize("times", ["all-running", "some-ending", "all-ending"])
+def test_step_autoreset_batch_equals_vmapped_step_autoreset(times):
+    """The batched auto-reset (resets only when some env ended) changes no result."""
+    env, params = gpbppo.make("gather-2obj")
+    n = 6
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    last = int(params.max_steps) - 1
+    time = {
+        "all-running": [0] * n,
+        "some-ending": [0, last, 3, last, 7, 1],
+        "all-ending": [last] * n,
+    }
+    states = states.replace(time=jnp.asarray(time[times], jnp.int32))
+    actions = jnp.arange(n, dtype=jnp.int32) % env.num_actions
+    step_keys = jax.random.split(jax.random.PRNGKey(1), n)
+    expected = jax.vmap(env.step_autoreset, in_axes=(0, 0, 0, None))(
+        step_keys, states, actions, params
+    )
+    got = jax.jit(env.step_autoreset_batch)(step_keys, states, actions, params)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(expected), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert bool(got[4].any()) == (times != "all-running")  # truncated
+
+
+def test_top_indices_equals_top_k():
+    from gpbppo.envs.gathering.env import top_indices
+
+    scores = jax.random.uniform(jax.random.PRNGKey(0), (50, 64))
+    ours = jax.vmap(lambda s: top_indices(s, 13))(scores)
+    np.testing.assert_array_equal(np.asarray(ours), np.asarray(jax.lax.top_k(scores, 13)[1]))

@@ -251,8 +251,8 @@ class PPO:
     def values(self, params: dict, obs: jax.Array, preference: jax.Array) -> jax.Array:
         """Critic values ``(T, N, K)`` of a whole rollout's observations ``(T, N, H, W, C)``.
 
-        Evaluated one minibatch-sized chunk at a time: the conv trunk's patch tensor for the
-        whole rollout does not fit in cache, and one big pass was ~4x slower per sample.
+        Evaluated one minibatch-sized chunk at a time: the conv trunk's activations for the
+        whole rollout do not stay in cache, and one big pass was measured slower per sample.
         """
         c = self.config
         flat = lambda x: x.reshape(-1, c.minibatch_size, *x.shape[2:])  # noqa: E731
