@@ -1,10 +1,12 @@
-"""Ten standard-PPO runs vmapped in one compiled program against the same ten runs in sequence.
+"""Ten standard-PPO runs in one compiled program (``PPO.run_many``) against the same ten runs
+in sequence (``PPO.run`` each).
 
 Usage: python benchmarks/many_runs.py [--env gather-2obj] [--runs 10] [--updates 20]
 
-Each run fixes its own preference (the 0.1 grid's first ``--runs`` points: standard PPO, SPEC
-§3) and its own seed. Prints the environment steps/s of all runs together both ways, their
-ratio, and how many programs the vmapped path compiled.
+Each run fixes its own preference (``--runs`` points spread over the 0.1 grid: standard PPO,
+SPEC §3) and its own seed. Prints the environment steps/s of all runs together both ways, their
+ratio, and how many programs ``run_many`` compiled. ``run_many`` vmaps the runs on
+accelerators and maps them one after another on CPU (``PPO.update_many``).
 """
 
 from __future__ import annotations
@@ -56,9 +58,9 @@ def main() -> None:
     seq_s = best_time(sequential)
     compiles = ppo._run[1]._cache_size()
     print(
-        f"{args.env}, {args.runs} runs x {args.updates} updates: vmapped {steps / many_s:,.0f} "
+        f"{args.env}, {args.runs} runs x {args.updates} updates: one program {steps / many_s:,.0f} "
         f"steps/s (first call incl. compile {first:.1f}s, {compiles} program compiled); "
-        f"sequential {steps / seq_s:,.0f} steps/s; ratio vmapped/sequential {seq_s / many_s:.2f}x"
+        f"sequential {steps / seq_s:,.0f} steps/s; ratio one-program/sequential {seq_s / many_s:.2f}x"
     )
 
 

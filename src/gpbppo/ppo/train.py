@@ -298,8 +298,9 @@ class PPO:
         return (optax.apply_updates(params, updates), opt_state), info
 
     # --------------------------------------------------------------- update
-    def update(self, runner: RunnerState, _=None) -> tuple[RunnerState, dict]:
-        """One PPO update: roll out, compute GAE, run the epochs. Returns scalar metrics."""
+    def collect(self, runner: RunnerState) -> tuple[RunnerState, Minibatch, dict]:
+        """Roll out ``num_steps`` steps and compute GAE: the update's batch ``(batch_size, ...)``
+        and the rollout's metrics (finished episodes' returns)."""
         c = self.config
         runner, traj = jax.lax.scan(self._env_step, runner, None, c.num_steps)
 
@@ -319,6 +320,19 @@ class PPO:
             target=targets,
         )
         batch = jax.tree.map(lambda x: x.reshape(c.batch_size, *x.shape[2:]), batch)
+        episodes = traj.done.sum()
+        metrics = {
+            "charts/episodes": episodes,
+            "charts/episodic_return": (traj.episode_return * traj.done).sum()
+            / jnp.maximum(episodes, 1),
+            "charts/objective_rewards": (traj.episode_rewards * traj.done[..., None]).sum((0, 1))
+            / jnp.maximum(episodes, 1),
+        }
+        return runner.replace(reward_stats=reward_stats), batch, metrics
+
+    def learn(self, runner: RunnerState, batch: Minibatch) -> tuple[RunnerState, dict]:
+        """``num_epochs`` epochs of minibatch steps on ``batch``; the loss metrics."""
+        c = self.config
 
         def epoch(carry, key):
             order = jax.random.permutation(key, c.batch_size)
@@ -332,37 +346,49 @@ class PPO:
         (params, opt_state), info = jax.lax.scan(
             epoch, (runner.params, runner.opt_state), jax.random.split(epoch_key, c.num_epochs)
         )
-        episodes = traj.done.sum()
         metrics = {name: value.mean() for name, value in info.items()}
-        metrics["charts/episodes"] = episodes
-        metrics["charts/episodic_return"] = (traj.episode_return * traj.done).sum() / jnp.maximum(
-            episodes, 1
-        )
-        metrics["charts/objective_rewards"] = (traj.episode_rewards * traj.done[..., None]).sum(
-            (0, 1)
-        ) / jnp.maximum(episodes, 1)
         metrics["charts/learning_rate"] = self.learning_rate(runner.update)
         runner = runner.replace(
-            params=params,
-            opt_state=opt_state,
-            reward_stats=reward_stats,
-            key=key,
-            update=runner.update + 1,
+            params=params, opt_state=opt_state, key=key, update=runner.update + 1
         )
         return runner, metrics
+
+    def update(self, runner: RunnerState, _=None) -> tuple[RunnerState, dict]:
+        """One PPO update: roll out, compute GAE, run the epochs. Returns scalar metrics."""
+        runner, batch, rollout_metrics = self.collect(runner)
+        runner, metrics = self.learn(runner, batch)
+        return runner, {**rollout_metrics, **metrics}
+
+    def update_many(self, runners: RunnerState, _=None) -> tuple[RunnerState, dict]:
+        """``update`` for runs stacked on a leading axis, with the same results as its vmap.
+
+        On accelerators the runs are vmapped. On CPU they are mapped one after another inside
+        the one program: a single run's batch-128 convolutions already keep the cores busy,
+        and vmapping cost copies and batched-matmul layouts (measured 0.81x of sequential
+        runs vmapped, 0.90x with only the rollout vmapped; see ``benchmarks/many_runs.py``).
+        """
+        if jax.default_backend() == "cpu":
+            return jax.lax.map(self.update, runners)
+        return jax.vmap(self.update)(runners)
 
     # ---------------------------------------------------------------- loops
     @cached_property
     def _run(self):
         scan = lambda runner, n: jax.lax.scan(self.update, runner, None, n)  # noqa: E731
-        return jax.jit(scan, static_argnums=1), jax.jit(jax.vmap(scan, (0, None)), static_argnums=1)
+
+        def scan_many(runners, n):
+            runners, metrics = jax.lax.scan(self.update_many, runners, None, n)
+            return runners, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)  # runs first
+
+        return jax.jit(scan, static_argnums=1), jax.jit(scan_many, static_argnums=1)
 
     def run(self, runner: RunnerState, num_updates: int) -> tuple[RunnerState, dict]:
         """``num_updates`` updates as one compiled scan; metrics stacked ``(num_updates, ...)``."""
         return self._run[0](runner, num_updates)
 
     def run_many(self, runners: RunnerState, num_updates: int) -> tuple[RunnerState, dict]:
-        """``run`` vmapped over a leading run axis (seeds and/or fixed preferences)."""
+        """``run`` over runs stacked on a leading axis (seeds and/or fixed preferences), in one
+        compiled program (``update_many``); metrics stacked ``(runs, num_updates, ...)``."""
         return self._run[1](runners, num_updates)
 
 
