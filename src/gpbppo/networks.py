@@ -59,8 +59,8 @@ def conv3x3(x: jax.Array, kernel: jax.Array) -> jax.Array:
     Why a custom VJP: inside ``lax.scan`` XLA:CPU runs autodiff's batch-grouped kernel-gradient
     convolution on a slow path (measured ~40x slower than the same op outside the loop, 95 ms
     vs 2.3 ms at B=128, 8x8x32). The input gradient stays a convolution; the kernel gradient
-    is one matmul over channel-major patches (see ``_conv3x3_backward``). Training steps/s vs
-    the earlier shifted-slice ("im2col") network: ~1.5x on gather-2obj, ~1.6x on gather-3obj.
+    is one matmul over channel-major patches (``_kernel_gradient``). Training steps/s vs
+    the earlier shifted-slice ("im2col") network: ~1.4x on gather-2obj, ~1.9x on gather-3obj.
     """
     return _conv(x, kernel)
 
