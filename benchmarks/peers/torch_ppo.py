@@ -21,13 +21,15 @@ import argparse
 import sys
 import time
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn as nn
 from torch.distributions.categorical import Categorical
+
+from gpbppo.ppo import PPOConfig
 
 try:
     from numpy_gathering import NumpyGathering
@@ -36,38 +38,10 @@ except ImportError:  # imported from elsewhere: the module sits next to this fil
     from numpy_gathering import NumpyGathering
 
 
-@dataclass(frozen=True)
-class Config:
-    """The defaults are ``gpbppo.ppo.PPOConfig``'s (the thesis' Table A.1)."""
-
-    env_id: str = "gather-2obj"
-    total_steps: int = 9_000_000
-    num_envs: int = 16
-    num_steps: int = 32
-    num_epochs: int = 5
-    num_minibatches: int = 4
-    learning_rate: float = 3e-4
-    anneal_lr: bool = True
-    gamma: float = 0.995
-    gae_lambda: float = 0.98
-    clip_eps: float = 0.1
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    resample_every: int = 4
-    normalize_advantages: bool = True
-
-    @property
-    def batch_size(self) -> int:
-        return self.num_envs * self.num_steps
-
-    @property
-    def minibatch_size(self) -> int:
-        return self.batch_size // self.num_minibatches
-
-    @property
-    def num_updates(self) -> int:
-        return self.total_steps // self.batch_size
+# The library's own config, so both sides run the same settings (Table A.1 defaults). This
+# peer implements the defaults' choices: Dirichlet(1) sampling, vector value loss, no reward
+# normalisation.
+Config = PPOConfig
 
 
 # ----------------------------------------------------------------------------- network
