@@ -142,3 +142,93 @@ def test_eval_argument_errors(trained, tmp_path, capsys):
     args = ["eval", "compare", str(trained), "--ppo", str(trained), "--out", str(tmp_path)]
     assert main(args) == 2
     assert "is a GPB PPO run" in capsys.readouterr().err
+
+
+def test_record_infer_align(trained, tmp_path, capsys):
+    demos = tmp_path / "demos.json"
+    assert (
+        main(
+            [
+                "record",
+                str(trained),
+                "--preference",
+                "0.7,0.3",
+                "--episodes",
+                "2",
+                "--out",
+                str(demos),
+            ]
+        )
+        == 0
+    )
+    assert "recorded 2 episodes (50 steps)" in capsys.readouterr().out
+    assert main(["infer", str(trained), "--demos", str(demos), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["true_preference"] == [0.7, 0.3] and summary["grid_points"] == 101
+    assert 0 <= summary["error"] <= 1 and summary["num_transitions"] == 50
+    assert main(["infer", str(trained), "--demos", str(demos)]) == 0
+    assert "inferred preference [" in capsys.readouterr().out
+    experts = tmp_path / "experts.json"
+    experts.write_text(
+        json.dumps(
+            {
+                "experts": [
+                    {"name": "given", "preference": [0.2, 0.8]},
+                    {"name": "shown", "demos": "demos.json", "steps": [0, 10]},
+                ]
+            }
+        )
+    )
+    out = tmp_path / "align.json"
+    assert (
+        main(
+            [
+                "align",
+                str(trained),
+                "--experts",
+                str(experts),
+                "--episodes",
+                "4",
+                "--front-episodes",
+                "2",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "shown: preference" in text and "inferred from its demonstrations" in text
+    assert "mean: schedule" in text and "maxmin: schedule" in text
+    saved = json.loads(out.read_text())
+    assert [a["rule"] for a in saved["alignments"]] == ["mean", "maxmin"]
+    assert saved["alignments"][0]["experts"][1]["inferred"] is True
+    # bad input: one line, exit 2
+    experts.write_text(json.dumps({"experts": [{"name": "x", "preference": [0.5, 0.6]}]}))
+    assert main(["align", str(trained), "--experts", str(experts)]) == 2
+    assert "sums to" in capsys.readouterr().err
+    assert main(["infer", str(trained), "--demos", str(tmp_path / "none.npz")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_eval_infer_protocol(trained, tmp_path, capsys):
+    ppo = tmp_path / "ppo"
+    assert (
+        main(["train", "--steps", "512", "--preference", "1,0", "--out", str(ppo), "--quiet"]) == 0
+    )
+    args = [
+        "eval",
+        "infer",
+        str(trained),
+        "--ppo",
+        str(ppo),
+        "--episodes",
+        "2",
+        "--counts",
+        "1",
+        "2",
+    ]
+    assert main([*args, "--out", str(tmp_path / "res")]) == 0
+    assert "results written" in capsys.readouterr().out
+    rows = (tmp_path / "res" / "inference.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 2  # header + (gpb, ppo) x counts 1, 2

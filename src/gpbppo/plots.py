@@ -148,3 +148,39 @@ def plot_time_shift(results_csv: Path, out: Path) -> list[Path]:
         fig.suptitle(f"Preference changes every {period} steps")
         paths.append(_save(fig, Path(out) / f"time_shift_P{period}.png"))
     return paths
+
+
+def plot_inference(results_csv: Path, out: Path) -> Path:
+    """Preference-inference error against the number of demonstration episodes, one line per
+    demonstrator (GPB itself, standard PPO) averaged over preferences, with the per-preference
+    lines faint."""
+    rows = read_csv(results_csv)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    colours = {"gpb": "tab:blue", "ppo": "tab:orange"}
+    labels = {"gpb": "demos by GPB PPO itself", "ppo": "demos by standard PPO experts"}
+    by_source: dict[str, dict[tuple, list]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        by_source[r["source"]][tuple(_pref_columns(r))].append((r["demos"], r["error_mean"]))
+    for source, curves in sorted(by_source.items()):
+        counts = sorted({n for curve in curves.values() for n, _ in curve})
+        for curve in curves.values():
+            n, e = zip(*sorted(curve), strict=True)
+            ax.plot(n, e, color=colours.get(source), alpha=0.2, lw=1)
+        mean = [np.mean([e for c in curves.values() for m, e in c if m == n]) for n in counts]
+        ax.plot(counts, mean, "o-", color=colours.get(source), label=labels.get(source, source))
+    ax.set_xscale("log")
+    ticks = sorted({int(r["demos"]) for r in rows})
+    ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.set_xlabel("demonstration episodes")
+    ax.set_ylabel("error $\\|\\hat w - w\\|_1 / 2$")
+    ax.set_ylim(bottom=0)
+    ax.legend()
+    ax.set_title("Inferring the expert's preference")
+    return _save(fig, Path(out) / "inference.png")
+
+
+def _pref_columns(row: dict) -> list[float]:
+    keys = sorted(
+        (k for k in row if k.startswith("preference_")), key=lambda k: int(k.rsplit("_", 1)[1])
+    )
+    return [row[k] for k in keys]

@@ -258,6 +258,23 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 f"transitions {r['transitions']:.1f}, distinct preferences "
                 f"{r['distinct_preferences']}"
             )
+    elif args.protocol == "infer":
+        from gpbppo.experiments.inference import inference
+
+        rows = inference(
+            load_policy(args.run),
+            _baselines(args.ppo),
+            out,
+            counts=tuple(args.counts),
+            episodes=args.episodes,
+            seed=args.seed,
+            progress=True,
+        )
+        for r in rows:
+            print(
+                f"{r['source']:<4} {format_preference(r['preference']):<18} {r['demos']:>3} "
+                f"episodes: error {r['error_mean']:.3f} ± {r['error_se']:.3f}"
+            )
     print(f"results written to {out}")
     return 0
 

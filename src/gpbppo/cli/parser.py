@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from gpbppo.cli import alignment
 from gpbppo.cli import commands as c
 from gpbppo.preferences import SAMPLINGS
 
@@ -123,8 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser(
         "eval",
-        help="run one evaluation protocol of the thesis (SPEC §4)",
-        description="Run one of the five evaluation protocols; results files "
+        help="run one evaluation protocol (the thesis' five of SPEC §4, or preference inference)",
+        description="Run one of the five evaluation protocols of the thesis, or the preference-"
+        "inference study; results files "
         "(CSV + JSON) go to --out.",
     )
     protocols = ev.add_subparsers(dest="protocol", required=True, metavar="PROTOCOL")
@@ -134,6 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
         "granularity": ("models trained with different sampling granularities", 100),
         "time-shift": ("preference changing every P steps inside an episode", 200),
         "region-shift": ("region preferences with look-ahead rollouts", 200),
+        "infer": ("preference inference error against the number of demonstrations", 50),
     }
     for name, (text, episodes) in specs.items():
         e2 = protocols.add_parser(name, help=text, description=text)
@@ -147,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
                 metavar="NAME=RUN",
                 help="a model to compare, e.g. float=runs/gpb (repeatable)",
             )
-        if name in ("compare", "time-shift"):
+        if name in ("compare", "time-shift", "infer"):
             e2.add_argument(
                 "--ppo",
                 action="append",
@@ -164,10 +167,20 @@ def build_parser() -> argparse.ArgumentParser:
                 help="look-ahead lengths L",
             )
             e2.add_argument("--rollouts", type=_positive_int, default=5, help="rollouts M")
+        if name == "infer":
+            e2.add_argument(
+                "--counts",
+                type=_positive_int,
+                nargs="+",
+                default=[1, 2, 5, 10, 50],
+                help="numbers of demonstration episodes to infer from",
+            )
         e2.add_argument("--episodes", type=_positive_int, default=episodes)
         e2.add_argument("--seed", type=_seed, default=0)
         e2.add_argument("--out", required=True, help="results directory")
         e2.set_defaults(func=c.cmd_eval)
+
+    alignment.add_parsers(sub, _positive_int, _seed)
 
     r = sub.add_parser(
         "reproduce",

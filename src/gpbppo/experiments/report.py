@@ -180,6 +180,74 @@ def _region_shift_section(results: Path) -> list[str]:
     return lines
 
 
+def inference_table(results: Path) -> list[str]:
+    """Mean error per source and number of demonstration episodes, and per preference."""
+    rows = read_csv(results / "inference.csv")
+    counts = sorted({int(r["demos"]) for r in rows})
+    lines = [
+        "| demonstrator | preference | " + " | ".join(f"{n} ep." for n in counts) + " |",
+        "|---|---|" + "---|" * len(counts),
+    ]
+    groups: dict[tuple, dict] = {}
+    for r in rows:
+        groups.setdefault((r["source"], tuple(_pref(r))), {})[int(r["demos"])] = r
+    names = {"gpb": "GPB PPO (itself)", "ppo": "standard PPO"}
+    for source in sorted({s for s, _ in groups}):
+        keys = [key for key in groups if key[0] == source]
+        for key in keys:
+            cells = [
+                f"{groups[key][n]['error_mean']:.3f} ± {groups[key][n]['error_se']:.3f}"
+                for n in counts
+            ]
+            lines.append(
+                f"| {names.get(source, source)} | {_fmt_pref(key[1])} | " + " | ".join(cells) + " |"
+            )
+        means = [sum(groups[key][n]["error_mean"] for key in keys) / len(keys) for n in counts]
+        lines.append(
+            f"| **{names.get(source, source)}** | **mean** | "
+            + " | ".join(f"**{m:.3f}**" for m in means)
+            + " |"
+        )
+    lines += [
+        "",
+        "Utility ratio: the expert's own scalarised return when GPB PPO follows the inferred "
+        "preference, over its return when it follows the true one (mean over preferences).",
+        "",
+        "| demonstrator | " + " | ".join(f"{n} ep." for n in counts) + " |",
+        "|---|" + "---|" * len(counts),
+    ]
+    for source in sorted({s for s, _ in groups}):
+        keys = [key for key in groups if key[0] == source]
+        ratios = [[groups[key][n].get("utility_ratio") for key in keys] for n in counts]
+        cells = [
+            _num(sum(r) / len(r), 3) if all(v not in (None, "") for v in r) else "–" for r in ratios
+        ]
+        lines.append(f"| {names.get(source, source)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _inference_section(results: Path, figures: Path, rel) -> list[str]:
+    info = read_json(results / "inference.json")
+    path = plots.plot_inference(results / "inference.csv", figures)
+    search = (
+        f"coarse-to-fine search from the {info['coarse_step']} grid"
+        if info.get("coarse_step")
+        else "every grid point evaluated"
+    )
+    return [
+        "## Inferring an expert's preference from demonstrations",
+        "",
+        f"Error `{info['error']}` of the maximum-likelihood preference (grid step "
+        f"{info['grid_step']}, {search}) against the number of demonstration episodes: mean ± "
+        f"standard error over up to {info['max_blocks']} disjoint blocks of the "
+        f"{info['episodes']} episodes recorded per expert (seed {info['seed']}).",
+        "",
+        *inference_table(results),
+        "",
+        f"![inference]({rel(path)})",
+    ]
+
+
 def write_report(out: Path, title: str, env_id: str, notes: list[str]) -> Path:
     """Draw ``out/report.md`` and ``out/figures/`` from whichever results exist in
     ``out/results`` (a section per protocol); ``notes`` are listed under the title."""
@@ -201,6 +269,7 @@ def write_report(out: Path, title: str, env_id: str, notes: list[str]) -> Path:
         ("granularity.json", lambda: _granularity_section(results, figures, rel, env_id)),
         ("time_shift.json", lambda: _time_shift_section(results, figures, rel)),
         ("region_shift.json", lambda: _region_shift_section(results)),
+        ("inference.json", lambda: _inference_section(results, figures, rel)),
     ]
     found = False
     for name, section in sections:

@@ -1,0 +1,236 @@
+"""Expert demonstrations: state-action trajectories, their file format, and recording them.
+
+File format (``.npz`` or ``.json``, the same keys in both):
+
+- ``env_id``: str, the environment the demonstrations were made in (e.g. ``"gather-2obj"``);
+- ``observations``: ``(E, T, H, W, C)`` the observation before each action (``C = 2 + K``
+  binary layers, see ``gpbppo.envs.gathering``); JSON: nested lists;
+- ``actions``: ``(E, T)`` integers in ``[0, 8)``;
+- ``mask`` (optional): ``(E, T)`` booleans, ``false`` after an episode's end when episodes
+  have different lengths (default: all steps valid);
+- ``preference`` (optional): ``(K,)`` the preference the expert acted under, when known (it is
+  never used by the inference; evaluation compares against it).
+
+``load_demonstrations`` validates every field and says what is wrong.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gpbppo.envs.registry import canonical_id, make
+from gpbppo.policy import Policy
+from gpbppo.preferences import validate_preference
+
+FORMATS = (".npz", ".json")
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """``E`` episodes of ``T`` steps of one expert.
+
+    Attributes:
+        env_id: the environment's id.
+        observations: ``(E, T, H, W, C)`` float32.
+        actions: ``(E, T)`` int32.
+        mask: ``(E, T)`` bool, which steps are real.
+        preference: ``(K,)`` float32 the expert's preference if known, else ``None``.
+    """
+
+    env_id: str
+    observations: np.ndarray
+    actions: np.ndarray
+    mask: np.ndarray
+    preference: np.ndarray | None = None
+
+    @property
+    def num_episodes(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def num_transitions(self) -> int:
+        return int(self.mask.sum())
+
+    def subset(self, episodes) -> Demonstrations:
+        """The demonstrations of the episodes at indices ``episodes``."""
+        index = np.asarray(episodes, np.int64)
+        return Demonstrations(
+            self.env_id,
+            self.observations[index],
+            self.actions[index],
+            self.mask[index],
+            self.preference,
+        )
+
+
+def validate_demonstrations(
+    env_id, observations, actions, mask=None, preference=None, source: str = "demonstrations"
+) -> Demonstrations:
+    """Build ``Demonstrations`` from raw fields, raising ``ValueError`` on anything malformed."""
+    try:
+        env_id = canonical_id(str(env_id))
+    except ValueError as err:
+        raise ValueError(f"{source}: {err}") from err
+    env, _ = make(env_id)
+    try:
+        obs = np.asarray(observations, np.float32)
+        act = np.asarray(actions)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{source}: observations and actions must be numeric arrays") from err
+    if obs.ndim != 5 or obs.shape[2:] != env.observation_shape:
+        raise ValueError(
+            f"{source}: observations have shape {obs.shape}, expected (episodes, steps, "
+            f"{', '.join(map(str, env.observation_shape))}) for {env_id}"
+        )
+    if act.shape != obs.shape[:2]:
+        raise ValueError(
+            f"{source}: actions have shape {act.shape}, expected {obs.shape[:2]} "
+            "(one per observation)"
+        )
+    if act.size == 0:
+        raise ValueError(f"{source}: no steps")
+    if not np.issubdtype(act.dtype, np.integer) and not np.all(np.equal(np.mod(act, 1), 0)):
+        raise ValueError(f"{source}: actions must be integers")
+    if act.min() < 0 or act.max() >= env.num_actions:
+        raise ValueError(
+            f"{source}: actions must lie in [0, {env.num_actions}), got {act.min()}..{act.max()}"
+        )
+    if not np.isin(obs, (0.0, 1.0)).all():
+        raise ValueError(f"{source}: observations must be binary layers (0 or 1)")
+    if mask is None:
+        mask = np.ones(act.shape, bool)
+    mask = np.asarray(mask)
+    if mask.shape != act.shape:
+        raise ValueError(f"{source}: mask has shape {mask.shape}, expected {act.shape}")
+    if not np.isin(mask, (0, 1)).all():
+        raise ValueError(f"{source}: mask must be booleans")
+    mask = mask.astype(bool)
+    if not mask.any(axis=1).all():
+        raise ValueError(f"{source}: every episode needs at least one valid step")
+    if preference is not None:
+        preference = validate_preference(
+            preference, env.num_objectives, name=f"{source}: preference"
+        )
+    return Demonstrations(env_id, obs, act.astype(np.int32), mask, preference)
+
+
+def save_demonstrations(path: str | Path, demos: Demonstrations) -> Path:
+    """Write ``demos`` as ``.npz`` (compressed) or ``.json``, chosen by the suffix."""
+    path = Path(path)
+    if path.suffix not in FORMATS:
+        raise ValueError(f"demonstrations file must end in {' or '.join(FORMATS)}, got {path}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fields = {
+        "env_id": demos.env_id,
+        "observations": demos.observations.astype(np.uint8),
+        "actions": demos.actions,
+        "mask": demos.mask,
+    }
+    if demos.preference is not None:
+        fields["preference"] = demos.preference
+    if path.suffix == ".npz":
+        np.savez_compressed(path, **fields)
+    else:
+        data = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in fields.items()}
+        path.write_text(json.dumps(data))
+    return path
+
+
+def load_demonstrations(path: str | Path) -> Demonstrations:
+    """Read and validate a demonstrations file (``.npz`` or ``.json``)."""
+    path = Path(path)
+    if path.suffix not in FORMATS:
+        raise ValueError(f"demonstrations file must end in {' or '.join(FORMATS)}, got {path}")
+    if not path.is_file():
+        raise ValueError(f"demonstrations file {path} does not exist")
+    try:
+        if path.suffix == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                fields = {k: data[k] for k in data.files}
+            if "env_id" in fields:
+                fields["env_id"] = str(fields["env_id"])
+        else:
+            fields = json.loads(path.read_text())
+    except (OSError, ValueError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path} is not a readable demonstrations file ({err})") from err
+    if not isinstance(fields, dict):
+        raise ValueError(f"{path}: expected an object with env_id, observations, actions")
+    missing = [k for k in ("env_id", "observations", "actions") if k not in fields]
+    if missing:
+        raise ValueError(f"{path}: missing field(s) {', '.join(missing)}")
+    unknown = set(fields) - {"env_id", "observations", "actions", "mask", "preference"}
+    if unknown:
+        raise ValueError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}")
+    return validate_demonstrations(
+        fields["env_id"],
+        fields["observations"],
+        fields["actions"],
+        fields.get("mask"),
+        fields.get("preference"),
+        source=str(path),
+    )
+
+
+@partial(jax.jit, static_argnames=("network", "env", "horizon", "greedy"))
+def _record(network, env, horizon, greedy, params, env_params, preference, keys):
+    """Observations ``(E, T, H, W, C)`` and actions ``(E, T)`` of episodes from ``keys (E,)``."""
+
+    def episode(key):
+        reset_key, key = jax.random.split(key)
+        obs, state = env.reset(reset_key, env_params)
+
+        def step(carry, step_key):
+            obs, state = carry
+            logits, _ = network.apply(params, obs[None], preference[None])
+            if greedy:
+                action = jnp.argmax(logits[0])
+            else:
+                action = jax.random.categorical(step_key, logits[0])
+            next_obs, state, _, _, _ = env.step(step_key, state, action, env_params)
+            return (next_obs, state), (obs, action.astype(jnp.int32))
+
+        _, (observations, actions) = jax.lax.scan(
+            step, (obs, state), jax.random.split(key, horizon)
+        )
+        return observations, actions
+
+    return jax.vmap(episode)(keys)
+
+
+def record_demonstrations(
+    policy: Policy,
+    preference,
+    num_episodes: int,
+    key: jax.Array,
+    greedy: bool = False,
+    horizon: int | None = None,
+) -> Demonstrations:
+    """Demonstrations of ``policy`` acting at ``preference`` for ``num_episodes`` episodes.
+
+    The policy may be GPB PPO or standard PPO (whose network ignores nothing: it is simply
+    trained at one preference, passed here as ``preference``). The true preference is stored.
+    """
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    w = validate_preference(preference, policy.num_objectives)
+    horizon = int(policy.env_params.max_steps) if horizon is None else int(horizon)
+    env_params = policy.env_params.replace(max_steps=jnp.asarray(horizon + 1, jnp.int32))
+    obs, actions = _record(
+        policy.network,
+        policy.env,
+        horizon,
+        greedy,
+        policy.params,
+        env_params,
+        jnp.asarray(w),
+        jax.random.split(key, num_episodes),
+    )
+    actions = np.asarray(actions)
+    return Demonstrations(policy.env_id, np.asarray(obs), actions, np.ones(actions.shape, bool), w)
