@@ -11,12 +11,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpbppo.alignment.demos import Demonstrations
+from gpbppo.alignment.demos import Demonstrations, load_demonstrations
 from gpbppo.envs.registry import canonical_id
 from gpbppo.policy import Policy
 from gpbppo.preferences import simplex_grid, validate_preference
@@ -192,7 +193,7 @@ def refine_candidates(
 
 def infer_preference(
     policy: Policy,
-    demos: Demonstrations,
+    demos: Demonstrations | str | Path,
     grid_step: float = 0.01,
     coarse_step: float | str | None = "auto",
     grid: np.ndarray | None = None,
@@ -205,8 +206,10 @@ def infer_preference(
     the ``coarse_step`` grid first, then the fine points within one coarse cell of the best
     coarse points (see ``refine_candidates``); the posterior is normalised over the fine
     points evaluated. ``"auto"``: 0.05 for three or more objectives, none (every fine point)
-    for two.
+    for two. ``demos`` may be a demonstrations file's path.
     """
+    if not isinstance(demos, Demonstrations):
+        demos = load_demonstrations(demos)
     k = policy.num_objectives
     if grid is not None:
         table = episode_log_likelihoods(policy, demos, grid)
