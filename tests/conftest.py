@@ -4,6 +4,13 @@ import numpy as np
 import pytest
 
 from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv, parse_layout
+from gpbppo.networks import init_params
+from gpbppo.policy import policy_from_params
+from gpbppo.ppo import PPOConfig
+from gpbppo.ppo.train import PPO
+
+# a small network for policies built by hand in tests
+SMALL_NET = dict(conv_features=(8,), trunk_features=16, head_features=16)
 
 # a network and batch small enough for fast tests of the trainer's mechanics
 TINY = dict(
@@ -43,3 +50,20 @@ def key():
 
 def agent_of(state) -> tuple[int, int]:
     return tuple(int(v) for v in np.asarray(state.agent_pos))
+
+
+def reading_policy(env_id="gather-2obj", beta=6.0, seed=0):
+    """Logits ``beta * w`` on actions ``0..K-1`` and 0 elsewhere, for every observation."""
+    config = PPOConfig(env_id=env_id, **SMALL_NET)
+    ppo = PPO.create(config)
+    params = init_params(ppo.network, jax.random.PRNGKey(seed), ppo.env.observation_shape)
+    p = jax.tree.map(np.array, params)["params"]
+    k, trunk = ppo.env.num_objectives, SMALL_NET["trunk_features"]
+    hidden = np.zeros_like(p["Dense_1"]["kernel"])
+    hidden[trunk : trunk + k, :k] = np.eye(k)  # the raw preference, passed through the relu
+    p["Dense_1"] = {"kernel": hidden, "bias": np.zeros_like(p["Dense_1"]["bias"])}
+    logits = np.zeros_like(p["Dense_2"]["kernel"])
+    logits[:k, :k] = beta * np.eye(k)
+    p["Dense_2"] = {"kernel": logits, "bias": np.zeros_like(p["Dense_2"]["bias"])}
+    params = {"params": jax.tree.map(jnp.asarray, p)}
+    return policy_from_params(config, params, {"file": f"reading-{env_id}"})

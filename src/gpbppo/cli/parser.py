@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gpbppo.cli import alignment
+from gpbppo.cli import alignment, explorer
 from gpbppo.cli import commands as c
 from gpbppo.preferences import SAMPLINGS
 
@@ -181,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
         e2.set_defaults(func=c.cmd_eval)
 
     alignment.add_parsers(sub, _positive_int, _seed)
+    explorer.add_parser(sub, _positive_int)
 
     r = sub.add_parser(
         "reproduce",
