@@ -256,9 +256,10 @@ function drawFront() {
   const Y = (v) => y0 - ((v - yr[0]) / (yr[1] - yr[0])) * (y0 - 12);
   g.clearRect(0, 0, c.width, c.height);
   axes(g, c, x0, y0, xr, yr, "objective 1 reward", "objective 2 reward");
-  const zmax = k > 2 ? Math.max(...pts.map((p) => p[2]), 1e-9) : 1;
+  const z = k > 2 ? pts.map((p) => p[2]) : [0, 1];
+  const zmin = Math.min(...z), zspan = Math.max(Math.max(...z) - zmin, 1e-9);
   pts.forEach((p, i) => {
-    const shade = k > 2 ? p[2] / zmax : f.preferences[i][0];
+    const shade = k > 2 ? (p[2] - zmin) / zspan : f.preferences[i][0];
     g.fillStyle = `hsl(${220 - 180 * shade}, 60%, 55%)`;
     g.beginPath(); g.arc(X(p[0]), Y(p[1]), k > 2 ? 2.2 : 3, 0, 2 * Math.PI); g.fill();
   });
@@ -273,7 +274,7 @@ function drawFront() {
     g.beginPath(); g.moveTo(x - 6, y - 6); g.lineTo(x + 6, y + 6); g.moveTo(x + 6, y - 6); g.lineTo(x - 6, y + 6); g.stroke();
     g.lineWidth = 1;
   }
-  const colour = k > 2 ? "colour: objective 3" : "colour: w1";
+  const colour = k > 2 ? `colour: objective 3 (${zmin.toFixed(1)} blue to ${(zmin + zspan).toFixed(1)} yellow)` : "colour: w1 (0 blue to 1 yellow)";
   $("front-note").textContent = `${pts.length} preferences (${f.source}); ${colour}. ` +
     "Red ring: the front point of the current preference; X: this episode's outcome." +
     (k > 2 ? " Projection on objectives 1 and 2." : "");
