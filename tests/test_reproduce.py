@@ -48,7 +48,7 @@ def test_rerun_resumes_without_redoing_work(study):
     logs = []
     start = time.perf_counter()
     reproduce("exp1", out, MICRO, progress=False, log=logs.append)
-    assert not any(line.startswith("training GPB") for line in logs)
+    assert not any("train" in line for line in logs), logs
     assert sum("skipped" in line for line in logs) == 5
     assert time.perf_counter() - start < 120
 

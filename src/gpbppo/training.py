@@ -228,9 +228,43 @@ def train_many(
     """
     if len(preferences) != len(outs):
         raise ValueError(f"{len(preferences)} preferences but {len(outs)} run directories")
-    ppo = PPO.create(config.replace(preference=tuple(preferences[0])))
+    base = jax.random.PRNGKey(seed)
+    keys = [jax.random.fold_in(base, i) for i in range(len(preferences))]
+    configs = [config.replace(preference=tuple(float(v) for v in p)) for p in preferences]
+    return _train_stacked(configs, keys, [seed] * len(outs), outs, chunk_updates, keep, progress)
+
+
+def train_seeds(
+    config: PPOConfig,
+    seeds: list[int],
+    outs: list[str | Path],
+    chunk_updates: int = 50,
+    keep: int = 2,
+    progress: bool = True,
+) -> list[Policy]:
+    """One config (GPB PPO, or standard PPO if ``config.preference`` is set) at several seeds
+    as one vmapped program: run ``i`` starts from ``PRNGKey(seeds[i])`` and writes ``outs[i]``.
+    A rerun skips runs that are already finished."""
+    if len(seeds) != len(outs):
+        raise ValueError(f"{len(seeds)} seeds but {len(outs)} run directories")
+    keys = [jax.random.PRNGKey(s) for s in seeds]
+    return _train_stacked(
+        [config] * len(seeds), keys, list(seeds), outs, chunk_updates, keep, progress
+    )
+
+
+def _train_stacked(
+    configs: list[PPOConfig],
+    keys: list[jax.Array],
+    seeds: list[int],
+    outs: list[str | Path],
+    chunk_updates: int,
+    keep: int,
+    progress: bool,
+) -> list[Policy]:
+    """Runs that differ only in key and fixed preference, stacked and trained together."""
+    ppo = PPO.create(configs[0])
     total = ppo.config.num_updates
-    configs = [ppo.config.replace(preference=tuple(float(v) for v in p)) for p in preferences]
     finished = []
     for out in outs:
         try:
@@ -239,9 +273,7 @@ def train_many(
         except ValueError:
             finished.append(False)
     if not all(finished):
-        base = jax.random.PRNGKey(seed)
-        keys = [jax.random.fold_in(base, i) for i in range(len(preferences))]
-        runners = ppo.init_many(keys, preferences)
+        runners = ppo.init_many(keys, [c.preference for c in configs])
         chunk = chunk_length(total, chunk_updates)
         done = 0
         with tqdm(
@@ -266,7 +298,7 @@ def train_many(
                     mode = "a" if done else "w"
                     with open(run_dir / METRICS_FILE, mode) as handle:
                         handle.writelines(json.dumps(row) + "\n" for row in rows)
-                    save_run_checkpoint(run_dir, configs[i], seed, runner, keep)
+                    save_run_checkpoint(run_dir, configs[i], seeds[i], runner, keep)
                 done += n
                 bar.update(n * ppo.config.batch_size * len(outs))
     return [load_policy(out) for out in outs]

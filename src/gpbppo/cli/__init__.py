@@ -1,5 +1,5 @@
 """``gpbppo`` command line: quickstart, train, evaluate, play, eval, record, infer, align,
-explore, reproduce, report.
+explore, sweep, reproduce, report.
 
 Every error a user can cause (bad preference, unknown env, missing or corrupt checkpoint,
 bad flag value) ends in one line on stderr and exit status 2, without a traceback.

@@ -280,9 +280,18 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    from gpbppo.cli.scale import backend_from
     from gpbppo.experiments.reproduce import reproduce
 
-    report = reproduce(args.experiment, args.out, args.budget, args.seed, progress=not args.quiet)
+    report = reproduce(
+        args.experiment,
+        args.out,
+        args.budget,
+        args.seed,
+        progress=not args.quiet,
+        backend=backend_from(args),
+        eval_blocks=args.eval_blocks,
+    )
     print(f"report: {report}")
     return 0
 

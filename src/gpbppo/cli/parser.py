@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gpbppo.cli import alignment, explorer
+from gpbppo.cli import alignment, explorer, scale
 from gpbppo.cli import commands as c
 from gpbppo.preferences import SAMPLINGS
 
@@ -182,6 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     alignment.add_parsers(sub, _positive_int, _seed)
     explorer.add_parser(sub, _positive_int)
+    scale.add_parser(sub, _positive_int, _seed)
 
     r = sub.add_parser(
         "reproduce",
@@ -199,7 +200,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="small: minutes on 2 cores; full: the thesis' Table A.1 budget",
     )
     r.add_argument("--seed", type=_seed, default=0)
+    r.add_argument(
+        "--eval-blocks",
+        type=_positive_int,
+        default=1,
+        help="split the front's 0.01-grid evaluation into this many tasks",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    scale.add_backend_options(r, _positive_int)
     r.set_defaults(func=c.cmd_reproduce)
 
     rp = sub.add_parser(

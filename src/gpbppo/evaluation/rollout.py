@@ -85,13 +85,15 @@ def evaluate(
     greedy: bool = False,
     batch_size: int = 1024,
     progress: bool = False,
+    first_index: int = 0,
 ) -> EpisodeResults:
     """Run ``num_episodes`` episodes at each preference ``(P, K)``; returns per-episode results.
 
     Episodes are flattened over (preference, episode) and evaluated ``batch_size`` at a time
     (one compiled, vmapped program per batch shape), so memory stays bounded for large grids.
     Episode ``e`` at preference ``p`` uses key ``fold_in(key, p * num_episodes + e)``: results
-    do not depend on ``batch_size``.
+    do not depend on ``batch_size``. ``first_index``: the index of ``preferences[0]`` in a
+    larger sweep split into blocks, so that a block's episodes are that sweep's episodes.
     """
     prefs = np.atleast_2d(np.asarray(preferences, np.float32))
     for w in prefs:
@@ -122,7 +124,10 @@ def evaluate(
             stop = min(start + batch_size, total)
             index = np.arange(start, start + batch_size)  # pad to one shape: one compile
             index = np.minimum(index, total - 1)
-            out = run(jnp.asarray(index, jnp.int32), jnp.asarray(flat_prefs[index]))
+            out = run(
+                jnp.asarray(index + first_index * num_episodes, jnp.int32),
+                jnp.asarray(flat_prefs[index]),
+            )
             outputs.append(np.asarray(out)[: stop - start])
             bar.update(stop - start)
     rewards = np.concatenate(outputs).reshape(len(prefs), num_episodes, -1)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.evaluation.metrics import cardinality, expected_utility, hypervolume, sparsity
-from gpbppo.evaluation.rollout import evaluate
+from gpbppo.evaluation.rollout import EpisodeResults, evaluate
 from gpbppo.evaluation.scenarios import (
     draw_sequences,
     region_shift_episodes,
@@ -55,13 +55,23 @@ def _source(policy: Policy) -> str:
 
 # --------------------------------------------------------------------------- 1. front
 def front(
-    policy: Policy, out: Path, episodes: int = 100, seed: int = 0, progress: bool = False
+    policy: Policy,
+    out: Path,
+    episodes: int = 100,
+    seed: int = 0,
+    progress: bool = False,
+    results: EpisodeResults | None = None,
 ) -> dict:
     """Pareto front over the 0.01 grid: mean objective rewards per preference, hypervolume
-    (reference point 0 on every objective), expected utility over the grid, sparsity."""
+    (reference point 0 on every objective), expected utility over the grid, sparsity.
+
+    ``results``: the grid's episodes already evaluated (e.g. in blocks on several workers,
+    ``evaluate(..., first_index=...)``); by default they are evaluated here.
+    """
     k = policy.num_objectives
     prefs = evaluation_grid(k)
-    results = evaluate(policy, prefs, episodes, jax.random.PRNGKey(seed), progress=progress)
+    if results is None:
+        results = evaluate(policy, prefs, episodes, jax.random.PRNGKey(seed), progress=progress)
     means = results.objective_rewards.mean(1)  # (P, K)
     rows = [
         {

@@ -8,14 +8,15 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from gpbppo.checkpoint import latest_checkpoint, read_checkpoint
+from gpbppo.envs.registry import make
 from gpbppo.experiments import protocols
 from gpbppo.experiments.report import write_report
 from gpbppo.experiments.results import read_json, write_json
 from gpbppo.policy import load_policy
 from gpbppo.ppo.config import PPOConfig
-from gpbppo.preferences import SAMPLINGS, SELECTED_PREFERENCES
-from gpbppo.training import train, train_many
+from gpbppo.preferences import SAMPLINGS, SELECTED_PREFERENCES, evaluation_grid
+from gpbppo.scale import study
+from gpbppo.scale.runner import LocalBackend, Task, run_tasks
 
 EXPERIMENTS = {"exp1": "gather-2obj", "exp2": "gather-3obj"}
 
@@ -46,12 +47,15 @@ BUDGETS = {
 }
 
 
-def _finished(run_dir: Path, total_updates: int) -> bool:
-    try:
-        meta, _ = read_checkpoint(latest_checkpoint(run_dir))
-    except ValueError:
-        return False
-    return meta["update"] == total_updates
+def _front(policy, results: Path, episodes: int, seed: int, backend, blocks: int, progress):
+    """The front protocol, its grid evaluated in ``blocks`` tasks when more than one."""
+    if blocks == 1:
+        return protocols.front(policy, results, episodes, seed, progress=progress)
+    grid = evaluation_grid(policy.num_objectives)
+    episodes_of_grid = study.evaluate_in_blocks(
+        policy.meta["file"], grid, episodes, seed, blocks, results / "front-blocks", backend
+    )
+    return protocols.front(policy, results, episodes, seed, results=episodes_of_grid)
 
 
 def reproduce(
@@ -61,11 +65,18 @@ def reproduce(
     seed: int = 0,
     progress: bool = True,
     log=print,
+    backend=None,
+    eval_blocks: int = 1,
 ) -> Path:
     """Run the whole study into ``out``; returns the path of ``report.md``.
 
-    ``budget`` is "small", "full" or a ``Budget`` of your own.
+    ``budget`` is "small", "full" or a ``Budget`` of your own. ``backend``
+    (``scale.runner.make_backend``; default: in process) runs the training tasks, and the
+    front's 0.01-grid evaluation in ``eval_blocks`` blocks of preferences; the results files
+    are the same whatever the backend and the number of blocks.
     """
+    if eval_blocks < 1:
+        raise ValueError(f"eval_blocks must be >= 1, got {eval_blocks}")
     if experiment not in EXPERIMENTS:
         raise ValueError(f"experiment must be one of {', '.join(EXPERIMENTS)}, got {experiment!r}")
     if isinstance(budget, Budget):
@@ -82,41 +93,67 @@ def reproduce(
     timings = read_json(timings_file).get("timings", {}) if timings_file.exists() else {}
 
     # ---------------------------------------------------------------- training
+    # one task per GPB model and one for the vmapped standard-PPO runs: on Ray they train
+    # side by side; a finished model is never retrained
+    backend = backend or LocalBackend()
+    local = backend.name == "local"
     start = time.perf_counter()
-    trained = False
-    gpb = {}
+    tasks, gpb_dirs = [], {}
     for sampling in SAMPLINGS:
         config = PPOConfig(
             env_id=env_id, total_steps=b.gpb_steps, sampling=sampling, learning_rate=b.learning_rate
         )
-        run = models / f"gpb-{sampling}"
-        if not _finished(run, config.num_updates):
-            trained = True
-            log(f"training GPB PPO (sampling {sampling}) -> {run}")
-            resume = run.exists() and any(run.glob("checkpoints/step_*.npz"))
-            train(config, seed=seed, out=run, progress=progress, resume=resume)
-        gpb[sampling] = load_policy(run)
-    k = gpb["float"].num_objectives
+        run = gpb_dirs[sampling] = models / f"gpb-{sampling}"
+        tasks.append(
+            Task(
+                f"train GPB PPO (sampling {sampling})",
+                study.train_task,
+                {
+                    "config": study.plain(config),
+                    "seed": seed,
+                    "out": str(run),
+                    "progress": progress and local,
+                },
+                (study.final_checkpoint(run, config),),
+            )
+        )
+    k = make(env_id)[0].num_objectives
     prefs = SELECTED_PREFERENCES[k]
     ppo_config = PPOConfig(
         env_id=env_id, total_steps=b.ppo_steps, learning_rate=b.learning_rate, preference=prefs[0]
     )
     ppo_dirs = [models / ("ppo-" + "-".join(f"{v:g}" for v in p)) for p in prefs]
-    if not all(_finished(d, ppo_config.num_updates) for d in ppo_dirs):
-        trained = True
-        log(f"training standard PPO at {len(prefs)} preferences (one vmapped program)")
-    ppo_policies = train_many(ppo_config, list(prefs), seed, ppo_dirs, progress=progress)
-    baselines = dict(zip(prefs, ppo_policies, strict=True))
-    if trained:  # a rerun that only reloads models keeps the time of the run that trained
+    tasks.append(
+        Task(
+            f"train standard PPO at {len(prefs)} preferences",
+            study.train_many_task,
+            {
+                "config": study.plain(ppo_config),
+                "preferences": [list(p) for p in prefs],
+                "seed": seed,
+                "outs": [str(d) for d in ppo_dirs],
+                "progress": progress and local,
+            },
+            tuple(study.final_checkpoint(d, ppo_config) for d in ppo_dirs),
+        )
+    )
+    for task in tasks:
+        if not task.done():
+            log(f"{task.name} ({backend.name})")
+    report = run_tasks(tasks, backend, progress=progress and not local)
+    report.raise_if_failed()
+    if len(report.skipped) < len(tasks):  # a rerun that only reloads keeps the first timing
         timings["training_s"] = time.perf_counter() - start
     write_json(timings_file, {"timings": timings})
+    gpb = {sampling: load_policy(run) for sampling, run in gpb_dirs.items()}
+    baselines = dict(zip(prefs, [load_policy(d) for d in ppo_dirs], strict=True))
 
     # -------------------------------------------------------------- protocols
     stages = [
         (
             "front",
-            lambda: protocols.front(
-                gpb["float"], results, b.front_episodes, seed, progress=progress
+            lambda: _front(
+                gpb["float"], results, b.front_episodes, seed, backend, eval_blocks, progress
             ),
         ),
         (

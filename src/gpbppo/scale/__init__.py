@@ -1,0 +1,1 @@
+"""Scale-out: studies and sweeps as coarse tasks, run in process or on Ray."""

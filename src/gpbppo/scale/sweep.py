@@ -1,0 +1,223 @@
+"""``gpbppo sweep``: a grid of config values x seeds, trained and evaluated as coarse tasks.
+
+Every grid point is one config; its seeds are split into blocks of ``seeds_per_task`` runs,
+and each block is one task: the runs trained as one vmapped program (``train_seeds``), then
+each evaluated at the selected preferences (SPEC §4.2). The task writes, per run,
+``runs/<point>-seed<s>/`` (checkpoints, metrics) and ``eval.json``; the sweep collects them into
+``sweep.csv`` (one row per run) and ``sweep.json`` (the grid, the backend, the tasks skipped
+and failed). Results are the same whatever the backend: a task is the same program anywhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from gpbppo.envs.registry import canonical_id, make
+from gpbppo.evaluation.rollout import evaluate
+from gpbppo.experiments.results import write_csv, write_json
+from gpbppo.ppo.config import PPOConfig
+from gpbppo.preferences import SELECTED_PREFERENCES
+from gpbppo.reference import ceiling
+from gpbppo.scale.runner import Task, run_tasks
+
+EVAL_FILE = "eval.json"
+
+
+def parse_grid(items: list[str]) -> dict[str, list]:
+    """``["learning_rate=1e-3,3e-4", "ent_coef=0.01"]`` -> ``{"learning_rate": [...], ...}``,
+    each value converted to the config field's type."""
+    fields = {f.name: f for f in dataclasses.fields(PPOConfig)}
+    defaults = PPOConfig()
+    grid: dict[str, list] = {}
+    for item in items:
+        name, sep, values = item.partition("=")
+        name = name.strip()
+        if not sep or not values.strip():
+            raise ValueError(f"--grid takes NAME=V1,V2,..., got {item!r}")
+        if name not in fields:
+            raise ValueError(f"unknown config field {name!r} in --grid {item!r}")
+        if name in ("env_id", "total_steps", "preference"):
+            raise ValueError(f"{name} cannot be swept with --grid (use its own option)")
+        kind = type(getattr(defaults, name))
+        parsed = []
+        for text in values.split(","):
+            text = text.strip()
+            try:
+                if name == "conv_features":  # channels per conv layer: 32x32
+                    parsed.append(tuple(int(c) for c in text.split("x")))
+                elif kind is bool:
+                    if text.lower() not in ("true", "false"):
+                        raise ValueError
+                    parsed.append(text.lower() == "true")
+                elif kind is int:
+                    value = float(text)
+                    if value != int(value):
+                        raise ValueError
+                    parsed.append(int(value))
+                else:
+                    parsed.append(kind(text))
+            except ValueError as err:
+                raise ValueError(f"{name}={text!r} is not a valid {kind.__name__}") from err
+        if name in grid:
+            raise ValueError(f"{name} appears twice in --grid")
+        grid[name] = parsed
+    return grid
+
+
+def point_name(values: dict) -> str:
+    """``{"learning_rate": 0.001}`` -> ``"learning_rate=0.001"`` (``"default"`` if empty)."""
+    return (
+        ",".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items())
+        or "default"
+    )
+
+
+def train_and_evaluate(
+    config: dict, seeds: list[int], outs: list[str], episodes: int, eval_seed: int
+) -> list[dict]:
+    """One task: train ``seeds`` of ``config`` in one program, evaluate each, write
+    ``eval.json`` in each run directory; returns the rows."""
+    from gpbppo.training import train_seeds
+
+    cfg = PPOConfig.from_dict(config)
+    policies = train_seeds(cfg, seeds, [Path(o) / "run" for o in outs], progress=False)
+    k = policies[0].num_objectives
+    prefs = np.asarray(SELECTED_PREFERENCES[k], np.float32)
+    rows = []
+    for policy, seed, out in zip(policies, seeds, outs, strict=True):
+        results = evaluate(policy, prefs, episodes, jax.random.PRNGKey(eval_seed))
+        means = results.returns.mean(1)
+        bounds = [ceiling(cfg.env_id, w) for w in prefs]
+        fractions = [m / b for m, b in zip(means, bounds, strict=True) if b]
+        row = {
+            "seed": seed,
+            "episodes": episodes,
+            "mean_return": float(means.mean()),
+            "fraction_of_ceiling": float(np.mean(fractions)) if fractions else None,
+            "returns": [float(m) for m in means],
+        }
+        Path(out, EVAL_FILE).write_text(json.dumps(row))
+        rows.append(row)
+    return rows
+
+
+def sweep(
+    env_id: str,
+    steps: int,
+    grid: dict[str, list],
+    seeds: list[int],
+    out: str | Path,
+    backend,
+    episodes: int = 200,
+    seeds_per_task: int | None = None,
+    base: dict | None = None,
+    progress: bool = True,
+) -> dict:
+    """Run the sweep into ``out`` on ``backend`` (``scale.runner.make_backend``).
+
+    ``base`` overrides config defaults for every point (e.g. ``{"learning_rate": 1e-3}``);
+    ``seeds_per_task`` seeds share one task (default: all seeds of a point in one task).
+    Returns the summary written to ``sweep.json``.
+    """
+    env_id = canonical_id(env_id).removesuffix("-v0")
+    env, _ = make(env_id)
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
+    per_task = seeds_per_task or len(seeds)
+    if per_task < 1:
+        raise ValueError(f"seeds_per_task must be >= 1, got {per_task}")
+    out = Path(out)
+    names, combos = list(grid), list(itertools.product(*grid.values()))
+    tasks, layout = [], []
+    for combo in combos:
+        values = dict(zip(names, combo, strict=True))
+        config = PPOConfig(env_id=env_id, total_steps=steps).replace(**(base or {}), **values)
+        config.validate(env.num_objectives)
+        point = point_name(values)
+        for b in range(0, len(seeds), per_task):
+            block = seeds[b : b + per_task]
+            outs = [str(out / "runs" / f"{point}-seed{s}") for s in block]
+            name = f"{point}/seeds={'+'.join(map(str, block))}"
+            tasks.append(
+                Task(
+                    name,
+                    train_and_evaluate,
+                    {
+                        "config": _plain(config),
+                        "seeds": block,
+                        "outs": outs,
+                        "episodes": episodes,
+                        "eval_seed": 0,
+                    },
+                    tuple(Path(o) / EVAL_FILE for o in outs),
+                )
+            )
+            layout += [(name, point, values, s, o) for s, o in zip(block, outs, strict=True)]
+    report = run_tasks(tasks, backend, progress)
+    rows = []
+    for name, point, values, seed, run in layout:
+        if name in report.failed:
+            continue
+        result = json.loads(Path(run, EVAL_FILE).read_text())
+        rows.append(
+            {
+                "point": point,
+                **values,
+                "seed": seed,
+                "mean_return": result["mean_return"],
+                "fraction_of_ceiling": result["fraction_of_ceiling"],
+                "run": str(Path(run) / "run"),
+            }
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    if rows:
+        write_csv(out / "sweep.csv", rows)
+    summary = {
+        "env_id": env_id,
+        "steps": steps,
+        "grid": grid,
+        "seeds": seeds,
+        "base": base or {},
+        "episodes": episodes,
+        "backend": backend.name,
+        "tasks": [t.name for t in tasks],
+        "skipped": report.skipped,
+        "failed": {k: v.strip().splitlines()[-1] for k, v in report.failed.items()},
+        "points": _point_summary(rows),
+    }
+    write_json(out / "sweep.json", summary)
+    return summary
+
+
+def _plain(config: PPOConfig) -> dict:
+    """The config as JSON-ready values (tuples as lists), for a task's arguments."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def _point_summary(rows: list[dict]) -> list[dict]:
+    """Mean and std over seeds of each point's mean return and fraction of the ceiling."""
+    points: dict[str, list[dict]] = {}
+    for row in rows:
+        points.setdefault(row["point"], []).append(row)
+    summary = []
+    for point, group in points.items():
+        returns = np.array([r["mean_return"] for r in group])
+        fractions = [
+            r["fraction_of_ceiling"] for r in group if r["fraction_of_ceiling"] is not None
+        ]
+        summary.append(
+            {
+                "point": point,
+                "seeds": len(group),
+                "mean_return": float(returns.mean()),
+                "std_return": float(returns.std()),
+                "fraction_of_ceiling": float(np.mean(fractions)) if fractions else None,
+            }
+        )
+    return summary

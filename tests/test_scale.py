@@ -1,0 +1,196 @@
+"""Scale-out: the task runner (skip, retry, report), sweeps and split evaluation, in process
+and on an embedded 2-CPU Ray instance, with the same results on both."""
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from gpbppo.evaluation.rollout import evaluate
+from gpbppo.scale.runner import LocalBackend, Task, make_backend, run_tasks
+from gpbppo.scale.study import evaluate_in_blocks
+from gpbppo.scale.sweep import parse_grid, point_name, sweep
+
+TINY = {
+    "num_envs": 4,
+    "num_steps": 16,
+    "num_minibatches": 2,
+    "num_epochs": 2,
+    "conv_features": (8,),
+    "trunk_features": 16,
+    "head_features": 16,
+}
+
+
+# task functions: module-level so that Ray can run them (pickled by value, see `ray_backend`)
+def write_value(path: str, value: int) -> int:
+    Path(path).write_text(str(value))
+    return value
+
+
+def flaky(marker: str, out: str) -> str:
+    """Fails on its first attempt (the marker does not exist yet), succeeds on the next."""
+    if not Path(marker).exists():
+        Path(marker).write_text("failed once")
+        raise RuntimeError("first attempt fails")
+    Path(out).write_text("ok")
+    return "ok"
+
+
+def always_fails(out: str) -> None:
+    raise ValueError("this task is broken")
+
+
+@pytest.fixture(scope="module")
+def ray_backend():
+    ray = pytest.importorskip("ray")
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    backend = make_backend("ray", num_cpus=2, retries=2)
+    yield backend
+    ray.shutdown()
+
+
+def tasks_for(tmp: Path) -> list[Task]:
+    return [
+        Task("one", write_value, {"path": str(tmp / "one"), "value": 1}, (tmp / "one",)),
+        Task("flaky", flaky, {"marker": str(tmp / "m"), "out": str(tmp / "f")}, (tmp / "f",)),
+        Task("broken", always_fails, {"out": str(tmp / "b")}, (tmp / "b",)),
+        Task("two", write_value, {"path": str(tmp / "two"), "value": 2}, (tmp / "two",)),
+    ]
+
+
+@pytest.mark.parametrize("kind", ["local", "ray"])
+def test_runner_retries_reports_and_skips(kind, tmp_path, request):
+    backend = LocalBackend(retries=2) if kind == "local" else request.getfixturevalue("ray_backend")
+    report = run_tasks(tasks_for(tmp_path), backend, progress=False)
+    assert report.results == {"one": 1, "flaky": "ok", "two": 2}  # the rest completed
+    assert list(report.failed) == ["broken"] and "this task is broken" in report.failed["broken"]
+    assert (tmp_path / "f").read_text() == "ok"  # retried after its first failure
+    if kind == "local":
+        assert report.attempts == {"one": 1, "flaky": 2, "broken": 3, "two": 1}
+    with pytest.raises(RuntimeError, match="1 task\\(s\\) failed: broken"):
+        report.raise_if_failed()
+    again = run_tasks(tasks_for(tmp_path), backend, progress=False)
+    assert sorted(again.skipped) == ["flaky", "one", "two"]  # finished tasks are never redone
+    assert list(again.results) == []
+
+
+def test_runner_rejects_duplicate_names_and_bad_backends(tmp_path):
+    task = Task("a", write_value, {"path": str(tmp_path / "a"), "value": 1}, (tmp_path / "a",))
+    with pytest.raises(ValueError, match="unique"):
+        run_tasks([task, task], LocalBackend(), progress=False)
+    with pytest.raises(ValueError, match="backend must be"):
+        make_backend("spark")
+
+
+def test_parse_grid():
+    grid = parse_grid(
+        ["learning_rate=1e-3,3e-4", "num_envs=8,16", "anneal_lr=false", "conv_features=8x8"]
+    )
+    assert grid == {
+        "learning_rate": [1e-3, 3e-4],
+        "num_envs": [8, 16],
+        "anneal_lr": [False],
+        "conv_features": [(8, 8)],
+    }
+    assert point_name({"learning_rate": 1e-3, "num_envs": 8}) == "learning_rate=0.001,num_envs=8"
+    for bad, message in [
+        (["lr=1"], "unknown config field 'lr'"),
+        (["num_envs=1.5"], "not a valid int"),
+        (["learning_rate"], "NAME=V1,V2"),
+        (["preference=1,0"], "cannot be swept"),
+        (["gamma=0.9", "gamma=0.99"], "twice"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            parse_grid(bad)
+
+
+def _rows(out: Path) -> list[dict]:
+    with open(out / "sweep.csv") as handle:
+        return [{k: v for k, v in r.items() if k != "run"} for r in csv.DictReader(handle)]
+
+
+def test_sweep_same_results_on_ray_and_local_and_reports_a_failed_task(tmp_path, ray_backend):
+    grid = parse_grid(["learning_rate=1e-3,1e12"])  # 1e12 diverges: that task fails for good
+    args = dict(
+        env_id="gather-2obj",
+        steps=1024,
+        grid=grid,
+        seeds=[0, 1],
+        episodes=10,
+        base=TINY,
+        progress=False,
+    )  # one task per point: its two seeds vmapped in one program
+    local = sweep(out=tmp_path / "local", backend=LocalBackend(retries=1), **args)
+    ray = sweep(out=tmp_path / "ray", backend=make_backend("ray", retries=1), **args)
+    assert _rows(tmp_path / "local") == _rows(tmp_path / "ray")  # same seeds, same numbers
+    assert [r["seed"] for r in _rows(tmp_path / "ray")] == ["0", "1"]  # the healthy point
+    for summary in (local, ray):
+        assert list(summary["failed"]) == ["learning_rate=1e+12/seeds=0+1"]
+        assert "TrainingDiverged" in summary["failed"]["learning_rate=1e+12/seeds=0+1"]
+        assert [p["point"] for p in summary["points"]] == ["learning_rate=0.001"]
+    saved = json.loads((tmp_path / "ray" / "sweep.json").read_text())
+    assert saved["backend"] == "ray" and len(saved["tasks"]) == 2
+    rerun = sweep(out=tmp_path / "ray", backend=ray_backend, **args)
+    assert rerun["skipped"] == ["learning_rate=0.001/seeds=0+1"]  # never redone
+
+
+def test_evaluation_in_blocks_equals_one_evaluation(tmp_path, ray_backend):
+    from gpbppo.ppo import PPOConfig
+    from gpbppo.training import train
+
+    train(
+        PPOConfig(env_id="gather-2obj", total_steps=128, **TINY),
+        out=tmp_path / "run",
+        progress=False,
+    )
+    from gpbppo.policy import load_policy
+
+    policy = load_policy(tmp_path / "run")
+    prefs = np.linspace([1.0, 0.0], [0.0, 1.0], 7).astype(np.float32)
+    whole = evaluate(policy, prefs, 3, jax.random.PRNGKey(5))
+    split = evaluate_in_blocks(tmp_path / "run", prefs, 3, 5, 3, tmp_path / "blocks", ray_backend)
+    np.testing.assert_array_equal(split.objective_rewards, whole.objective_rewards)
+    np.testing.assert_array_equal(split.returns, whole.returns)
+    part = evaluate(policy, prefs[4:], 3, jax.random.PRNGKey(5), first_index=4)
+    np.testing.assert_array_equal(part.objective_rewards, whole.objective_rewards[4:])
+
+
+def test_sweep_cli_local(tmp_path, capsys):
+    from gpbppo.cli import main
+
+    args = [
+        "sweep",
+        "--steps",
+        "512",
+        "--seeds",
+        "3",
+        "--episodes",
+        "4",
+        "--backend",
+        "local",
+        "--grid",
+        "ent_coef=0.0,0.02",
+        "--out",
+        str(tmp_path),
+    ]
+    for item in (
+        "num_envs=4",
+        "num_steps=16",
+        "num_minibatches=2",
+        "num_epochs=1",
+        "conv_features=8",
+        "trunk_features=16",
+        "head_features=16",
+    ):
+        args += ["--set", item]
+    assert main(args + ["--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "ent_coef=0 " in out and "ent_coef=0.02" in out and "of the ceiling" in out
+    assert len(_rows(tmp_path)) == 2
+    assert main(["sweep", "--grid", "lr=1", "--out", str(tmp_path), "--backend", "local"]) == 2
+    assert "unknown config field" in capsys.readouterr().err
