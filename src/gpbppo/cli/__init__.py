@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 
 from gpbppo.cli.parser import build_parser
+from gpbppo.scale.runner import TasksFailed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -17,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, OSError) as err:  # CheckpointError is a ValueError
+    except (ValueError, OSError, TasksFailed) as err:  # CheckpointError is a ValueError
         print(f"gpbppo {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -38,6 +38,10 @@ class Task:
         return bool(self.outputs) and all(Path(p).exists() for p in self.outputs)
 
 
+class TasksFailed(RuntimeError):
+    """Some tasks still failed after their retries; the message names them."""
+
+
 @dataclass
 class Report:
     """What ``run_tasks`` did: results by task name, and the names it skipped or that failed
@@ -52,7 +56,7 @@ class Report:
         if self.failed:
             names = ", ".join(self.failed)
             first = next(iter(self.failed.values())).strip().splitlines()[-1]
-            raise RuntimeError(f"{len(self.failed)} task(s) failed: {names} (first: {first})")
+            raise TasksFailed(f"{len(self.failed)} task(s) failed: {names} (first: {first})")
 
 
 def _call(fn: Callable, kwargs: dict):
