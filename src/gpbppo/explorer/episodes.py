@@ -25,6 +25,17 @@ from gpbppo.evaluation.scenarios import lookahead_preference, shift_schedule
 from gpbppo.policy import Policy
 
 
+def _step_record(env, env_params, state, action, reward, preference) -> dict:
+    """What the page shows of one step: the agent's cell after it, the preference used."""
+    return {
+        "action": action,
+        "agent": state.agent_pos,
+        "reward": reward,
+        "preference": preference,
+        "region": env.region_of(state, env_params),
+    }
+
+
 @partial(jax.jit, static_argnames=("network", "env"))
 def _trace_schedule(network, env, params, env_params, schedule, key):
     """Follow ``schedule (T, K)``; returns the initial state and per-step outputs."""
@@ -37,14 +48,7 @@ def _trace_schedule(network, env, params, env_params, schedule, key):
         logits, _ = network.apply(params, obs[None], w[None])
         action = jax.random.categorical(step_key, logits[0])
         obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
-        out = {
-            "action": action,
-            "agent": state.agent_pos,
-            "reward": reward,
-            "preference": w,
-            "region": env.region_of(state, env_params),
-        }
-        return (obs, state), out
+        return (obs, state), _step_record(env, env_params, state, action, reward, w)
 
     keys = jax.random.split(key, schedule.shape[0])
     _, out = jax.lax.scan(step, (obs, state), (schedule, keys))
@@ -67,14 +71,8 @@ def _trace_region(network, env, horizon, rollouts, length, params, env_params, s
         logits, _ = network.apply(params, obs[None], preference[None])
         action = jax.random.categorical(act_key, logits[0])
         _, state, reward, _, _ = env.step(act_key, state, action, env_params)
-        out = {
-            "action": action,
-            "agent": state.agent_pos,
-            "reward": reward,
-            "preference": preference,
-            "region": env.region_of(state, env_params),
-        }
-        return (state, preference), out
+        record = _step_record(env, env_params, state, action, reward, preference)
+        return (state, preference), record
 
     initial = state
     _, out = jax.lax.scan(step, (state, start), jax.random.split(key, horizon))
