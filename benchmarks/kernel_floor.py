@@ -7,7 +7,10 @@ gradients of each; the rollout's batch-``num_envs`` forward passes) is jitted by
 outside any loop, and timed best-of-20. Their sum, scaled by how often an update runs each,
 bounds the update's time from below for XLA:CPU's kernels on this machine: the figure printed
 is the steps/s the trainer would reach if everything else (env steps, sampling, losses, Adam,
-layout copies, loop overhead) cost nothing. Compare it with ``train_throughput.py``.
+layout copies, loop overhead) cost nothing. Printed beside it, measured in the same
+invocation: the FLOP rate the floor implies against the fp32 matmul peak, and the floor over
+the PyTorch reference's steps/s (when torch is installed). Compare it with
+``train_throughput.py``.
 
 The same for evaluation: one forward pass per episode step at the evaluation batch (1024
 episodes side by side, ``gpbppo.evaluation.rollout.evaluate``'s default) bounds the episodes/s
@@ -20,7 +23,14 @@ import argparse
 
 import jax
 import jax.numpy as jnp
-from common import best_time, machine
+from common import (
+    best_time,
+    import_peers,
+    machine,
+    matmul_peak,
+    torch_available,
+    training_flops_per_step,
+)
 
 from gpbppo.networks import conv3x3
 from gpbppo.ppo import PPO, PPOConfig
@@ -30,6 +40,31 @@ def seconds(fn, *args) -> float:
     jitted = jax.jit(fn)
     jax.block_until_ready(jitted(*args))
     return best_time(lambda: jax.block_until_ready(jitted(*args)), repeats=20)
+
+
+def im2col_conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
+    """The same 3x3 convolution as one matmul over explicit patches ``(B H W, 9 C)``."""
+    batch, height, width, channels = x.shape
+    padded = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+    patches = jnp.concatenate(
+        [padded[:, dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)], -1
+    )
+    out = patches.reshape(-1, 9 * channels) @ kernel.reshape(9 * channels, -1)
+    return out.reshape(batch, height, width, -1)
+
+
+def formulations(batch: int, shape, conv_features, k: int) -> tuple[float, float]:
+    """Seconds of the trunk's forward convolutions as ``lax.conv`` and as im2col matmuls."""
+    key = jax.random.PRNGKey(0)
+    height, width, channels = shape
+    c_in, conv, matmul = channels + k, 0.0, 0.0
+    for c_out in conv_features:
+        x = jax.random.normal(key, (batch, height, width, c_in))
+        kernel = jax.random.normal(key, (3, 3, c_in, c_out))
+        conv += seconds(conv3x3, x, kernel)
+        matmul += seconds(im2col_conv, x, kernel)
+        c_in = c_out
+    return conv, matmul
 
 
 def network_kernels(
@@ -69,8 +104,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", nargs="+", default=["gather-2obj", "gather-3obj"])
     parser.add_argument("--eval-batch", type=int, default=1024, help="episodes side by side")
+    parser.add_argument("--no-torch", action="store_true", help="skip the PyTorch reference")
     args = parser.parse_args()
     print(machine())
+    peak = matmul_peak()
+    print(f"fp32 matmul peak (jnp.dot, square 1024-3072): {peak:,.0f} GFLOP/s")
+    use_torch = not args.no_torch and torch_available()
+    if use_torch:
+        import_peers()
+        import torch_ppo
     for env_id in args.env:
         c = PPOConfig(env_id=env_id)
         env = PPO.create(c).env
@@ -90,6 +132,27 @@ def main() -> None:
             f"{c.num_minibatches * values * 1e3:.0f}, minibatch steps "
             f"{c.num_epochs * c.num_minibatches * step * 1e3:.0f}) -> at most "
             f"{c.batch_size / update:,.0f} steps/s",
+            flush=True,
+        )
+        floor = c.batch_size / update
+        ppo = PPO.create(c)
+        flops = training_flops_per_step(ppo, ppo.init(jax.random.PRNGKey(0)))
+        line = (
+            f"{env_id}: at the floor, {flops / 1e6:.1f} MFLOP/step x {floor:,.0f} steps/s = "
+            f"{floor * flops / 1e9:.0f} GFLOP/s = {floor * flops / 1e9 / peak:.0%} of peak"
+        )
+        if use_torch:
+            torch_sps = torch_ppo.train_throughput(env_id)
+            line += (
+                f"; PyTorch reference {torch_sps:,.0f} steps/s -> the floor is "
+                f"{floor / torch_sps:.2f}x PyTorch"
+            )
+        print(line, flush=True)
+        conv, matmul = formulations(c.minibatch_size, env.observation_shape, c.conv_features, k)
+        print(
+            f"{env_id}: forward convolutions at batch {c.minibatch_size}: lax.conv "
+            f"{conv * 1e3:.2f} ms, im2col matmul {matmul * 1e3:.2f} ms "
+            f"({matmul / conv:.2f}x the time of lax.conv)",
             flush=True,
         )
         batch, horizon = args.eval_batch, int(PPO.create(c).env_params.max_steps)
