@@ -12,6 +12,13 @@ from gpbppo.envs.registry import make, registered_ids
 from gpbppo.policy import Policy, load_policy
 
 __version__ = "0.1.0"
+
+try:  # Gymnasium is optional: with it, gpbppo/<id> ids are registered for gymnasium.make
+    from gpbppo.envs.gym_env import register_gymnasium_envs
+except ImportError:
+    pass
+else:
+    register_gymnasium_envs()
 __all__ = [
     "Demonstrations",
     "Expert",
