@@ -26,6 +26,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from starlette.concurrency import run_in_threadpool
 
 from gpbppo.envs.registry import spec_of
 from gpbppo.evaluation.rollout import evaluate
@@ -174,9 +175,13 @@ def create_app(policy: Policy, run: str, front_file: str | Path | None = None) -
             return JSONResponse({"detail": f"body is not JSON ({err.msg})"}, status_code=422)
         except ValidationError as err:
             return JSONResponse({"detail": _message(err)}, status_code=422)
-        try:
+
+        def compute():
             with lock:
                 return _run(policy, scenario, req)
+
+        try:  # off the event loop: the page's other requests are served meanwhile
+            return await run_in_threadpool(compute)
         except ValueError as err:  # a preference off the simplex, a bad length
             return JSONResponse({"detail": str(err)}, status_code=422)
 
