@@ -11,15 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gpbppo.experiments.results import read_csv  # noqa: E402
-
-
-def _columns(rows: list[dict], prefix: str) -> np.ndarray:
-    names = sorted(
-        (k for k in rows[0] if k.startswith(prefix + "_") and k[len(prefix) + 1 :].isdigit()),
-        key=lambda k: int(k.rsplit("_", 1)[1]),
-    )
-    return np.array([[row[n] for n in names] for row in rows], float)
+from gpbppo.experiments.results import columns, read_csv, vector  # noqa: E402
 
 
 def _save(fig, path: Path) -> Path:
@@ -35,8 +27,8 @@ def plot_front(results_csv: Path, out: Path) -> list[Path]:
     """K=2: objective 1 vs 2 coloured by w_1. K=3: three projections coloured by the third
     objective, and a 3-D view."""
     rows = read_csv(results_csv)
-    points = _columns(rows, "objective")
-    prefs = _columns(rows, "preference")
+    points = columns(rows, "objective")
+    prefs = columns(rows, "preference")
     out = Path(out)
     if points.shape[1] == 2:
         fig, ax = plt.subplots(figsize=(5, 4.5))
@@ -66,7 +58,7 @@ def plot_front(results_csv: Path, out: Path) -> list[Path]:
 def plot_compare(results_csv: Path, out: Path) -> Path:
     """Bars of the mean return ± std per preference, GPB PPO beside standard PPO."""
     rows = read_csv(results_csv)
-    prefs = _columns(rows, "preference")
+    prefs = columns(rows, "preference")
     labels = []
     for p in prefs:
         label = "[" + ",".join(f"{v:g}" for v in p) + "]"
@@ -126,7 +118,7 @@ def plot_time_shift(results_csv: Path, out: Path) -> list[Path]:
             if not mrows:
                 continue
             steps = np.array([r["step"] for r in mrows])
-            cum = _columns(mrows, "cumulative_objective")
+            cum = columns(mrows, "cumulative_objective")
             for k in range(cum.shape[1]):
                 a1.plot(steps, cum[:, k], style, color=f"C{k}", label=f"{method} objective {k + 1}")
             a2.plot(
@@ -160,7 +152,7 @@ def plot_inference(results_csv: Path, out: Path) -> Path:
     labels = {"gpb": "demos by GPB PPO itself", "ppo": "demos by standard PPO experts"}
     by_source: dict[str, dict[tuple, list]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
-        by_source[r["source"]][tuple(_pref_columns(r))].append((r["demos"], r["error_mean"]))
+        by_source[r["source"]][tuple(vector(r, "preference"))].append((r["demos"], r["error_mean"]))
     for source, curves in sorted(by_source.items()):
         counts = sorted({n for curve in curves.values() for n, _ in curve})
         for curve in curves.values():
@@ -177,10 +169,3 @@ def plot_inference(results_csv: Path, out: Path) -> Path:
     ax.legend()
     ax.set_title("Inferring the expert's preference")
     return _save(fig, Path(out) / "inference.png")
-
-
-def _pref_columns(row: dict) -> list[float]:
-    keys = sorted(
-        (k for k in row if k.startswith("preference_")), key=lambda k: int(k.rsplit("_", 1)[1])
-    )
-    return [row[k] for k in keys]

@@ -8,19 +8,12 @@ import time
 from pathlib import Path
 
 from gpbppo import __version__, plots
-from gpbppo.experiments.results import read_csv, read_json
+from gpbppo.experiments.results import read_csv, read_json, vector
 from gpbppo.reference import (
     THESIS_DISTINCT_PREFERENCES,
     THESIS_GRANULARITY,
     thesis_gpb,
 )
-
-
-def _pref(row: dict, prefix: str = "preference") -> list[float]:
-    keys = sorted(
-        (k for k in row if k.startswith(prefix + "_")), key=lambda k: int(k.rsplit("_", 1)[1])
-    )
-    return [row[k] for k in keys]
 
 
 def _fmt_pref(p) -> str:
@@ -39,7 +32,7 @@ def compare_table(results: Path, env_id: str) -> list[str]:
     rows = read_csv(results / "compare.csv")
     by_pref: dict[tuple, dict] = {}
     for row in rows:
-        by_pref.setdefault(tuple(_pref(row)), {})[row["method"]] = row
+        by_pref.setdefault(tuple(vector(row, "preference")), {})[row["method"]] = row
     lines = [
         "| preference | ceiling | thesis PPO | thesis GPB | our PPO | our GPB | GPB / ceiling |",
         "|---|---|---|---|---|---|---|",
@@ -149,7 +142,7 @@ def _region_shift_section(results: Path) -> list[str]:
     regions = sorted(
         {k.split("_")[0] for k in rows[0] if k.startswith("region") and k.endswith("_0")}
     )
-    k = len(_pref(rows[0], "objective"))
+    k = len(vector(rows[0], "objective"))
     header = " | ".join(f"{r} rewards | {r} ratio" for r in regions)
     lines = [
         "## Region-dependent shift with look-ahead (Tables 5.6-5.9, 5.13-5.16)",
@@ -164,12 +157,12 @@ def _region_shift_section(results: Path) -> list[str]:
     for r in rows:
         cells = [
             f"{int(r['L'])}",
-            _fmt_pref([round(v, 2) for v in _pref(r, "objective")]),
+            _fmt_pref([round(v, 2) for v in vector(r, "objective")]),
             f"{r['return_mean']:.2f} ± {r['return_std']:.2f}",
         ]
         for reg in regions:
-            cells.append(_fmt_pref([round(v, 2) for v in _pref(r, f"{reg}_objective")]))
-            cells.append(_fmt_pref([round(v, 2) for v in _pref(r, f"{reg}_ratio")]))
+            cells.append(_fmt_pref([round(v, 2) for v in vector(r, f"{reg}_objective")]))
+            cells.append(_fmt_pref([round(v, 2) for v in vector(r, f"{reg}_ratio")]))
         thesis_d = THESIS_DISTINCT_PREFERENCES.get(int(r["L"])) if k == 2 else None
         cells += [
             f"{r['transitions']:.1f}",
@@ -190,7 +183,7 @@ def inference_table(results: Path) -> list[str]:
     ]
     groups: dict[tuple, dict] = {}
     for r in rows:
-        groups.setdefault((r["source"], tuple(_pref(r))), {})[int(r["demos"])] = r
+        groups.setdefault((r["source"], tuple(vector(r, "preference"))), {})[int(r["demos"])] = r
     names = {"gpb": "GPB PPO (itself)", "ppo": "standard PPO"}
     for source in sorted({s for s, _ in groups}):
         keys = [key for key in groups if key[0] == source]

@@ -7,6 +7,8 @@ import io
 import json
 from pathlib import Path
 
+import numpy as np
+
 from gpbppo import __version__
 from gpbppo.checkpoint import atomic_write_bytes
 
@@ -56,3 +58,17 @@ def write_json(path: Path, data: dict) -> Path:
 
 def read_json(path: Path) -> dict:
     return json.loads(Path(path).read_text())
+
+
+def vector(row: dict, prefix: str) -> list[float]:
+    """The list ``write_csv`` flattened into columns ``prefix_0, prefix_1, ...`` of ``row``."""
+    names = sorted(
+        (k for k in row if k.startswith(prefix + "_") and k[len(prefix) + 1 :].isdigit()),
+        key=lambda k: int(k[len(prefix) + 1 :]),
+    )
+    return [row[n] for n in names]
+
+
+def columns(rows: list[dict], prefix: str) -> np.ndarray:
+    """``(rows, length)``: ``vector(row, prefix)`` of every row."""
+    return np.array([vector(row, prefix) for row in rows], float)

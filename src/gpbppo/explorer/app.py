@@ -30,7 +30,7 @@ from starlette.concurrency import run_in_threadpool
 
 from gpbppo.envs.registry import spec_of
 from gpbppo.evaluation.rollout import evaluate
-from gpbppo.experiments.results import read_csv
+from gpbppo.experiments.results import columns, read_csv
 from gpbppo.explorer import episodes
 from gpbppo.policy import Policy
 from gpbppo.preferences import SELECTED_PREFERENCES, simplex_grid, validate_preference
@@ -82,14 +82,10 @@ def load_front(path: Path) -> dict:
     rows = read_csv(path)
     if not rows:
         raise ValueError(f"{path} has no rows")
-
-    def columns(prefix):
-        names = sorted(
-            (k for k in rows[0] if k.startswith(prefix + "_")), key=lambda k: int(k.rsplit("_")[-1])
-        )
-        return [[float(r[n]) for n in names] for r in rows]
-
-    return {"preferences": columns("preference"), "objectives": columns("objective")}
+    return {
+        "preferences": columns(rows, "preference").tolist(),
+        "objectives": columns(rows, "objective").tolist(),
+    }
 
 
 def measure_front(policy: Policy, episodes_per_point: int = 20, seed: int = 0) -> dict:

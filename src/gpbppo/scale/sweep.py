@@ -25,6 +25,7 @@ from gpbppo.ppo.config import PPOConfig
 from gpbppo.preferences import SELECTED_PREFERENCES
 from gpbppo.reference import ceiling
 from gpbppo.scale.runner import Task, run_tasks
+from gpbppo.scale.study import plain
 
 EVAL_FILE = "eval.json"
 
@@ -149,7 +150,7 @@ def sweep(
                     name,
                     train_and_evaluate,
                     {
-                        "config": _plain(config),
+                        "config": plain(config),
                         "seeds": block,
                         "outs": outs,
                         "episodes": episodes,
@@ -193,11 +194,6 @@ def sweep(
     }
     write_json(out / "sweep.json", summary)
     return summary
-
-
-def _plain(config: PPOConfig) -> dict:
-    """The config as JSON-ready values (tuples as lists), for a task's arguments."""
-    return json.loads(json.dumps(dataclasses.asdict(config)))
 
 
 def _point_summary(rows: list[dict]) -> list[dict]:
