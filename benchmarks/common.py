@@ -57,6 +57,29 @@ def import_peers():
         sys.path.insert(0, str(PEERS))
 
 
+def print_peak() -> float:
+    """Measure and print the fp32 matmul peak; returns it in GFLOP/s."""
+    peak = matmul_peak()
+    print(f"fp32 matmul peak (jnp.dot, square 1024-3072): {peak:,.0f} GFLOP/s")
+    return peak
+
+
+def torch_peer(skip: bool):
+    """The PyTorch reference module ``peers/torch_ppo`` (its version and threads printed), or
+    ``None`` when ``skip`` or when torch is not installed (said once)."""
+    if skip:
+        return None
+    if not torch_available():
+        print("torch not installed (pip install torch==2.13.0): JAX figures only")
+        return None
+    import_peers()
+    import torch
+    import torch_ppo
+
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    return torch_ppo
+
+
 def torch_available() -> bool:
     try:
         import torch  # noqa: F401

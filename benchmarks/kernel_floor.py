@@ -25,10 +25,9 @@ import jax
 import jax.numpy as jnp
 from common import (
     best_time,
-    import_peers,
     machine,
-    matmul_peak,
-    torch_available,
+    print_peak,
+    torch_peer,
     training_flops_per_step,
 )
 
@@ -107,12 +106,8 @@ def main() -> None:
     parser.add_argument("--no-torch", action="store_true", help="skip the PyTorch reference")
     args = parser.parse_args()
     print(machine())
-    peak = matmul_peak()
-    print(f"fp32 matmul peak (jnp.dot, square 1024-3072): {peak:,.0f} GFLOP/s")
-    use_torch = not args.no_torch and torch_available()
-    if use_torch:
-        import_peers()
-        import torch_ppo
+    peak = print_peak()
+    torch_ppo = torch_peer(args.no_torch)
     for env_id in args.env:
         c = PPOConfig(env_id=env_id)
         env = PPO.create(c).env
@@ -141,7 +136,7 @@ def main() -> None:
             f"{env_id}: at the floor, {flops / 1e6:.1f} MFLOP/step x {floor:,.0f} steps/s = "
             f"{floor * flops / 1e9:.0f} GFLOP/s = {floor * flops / 1e9 / peak:.0%} of peak"
         )
-        if use_torch:
+        if torch_ppo is not None:
             torch_sps = torch_ppo.train_throughput(env_id)
             line += (
                 f"; PyTorch reference {torch_sps:,.0f} steps/s -> the floor is "

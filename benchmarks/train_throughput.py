@@ -18,10 +18,9 @@ import time
 import jax
 from common import (
     best_time,
-    import_peers,
     machine,
-    matmul_peak,
-    torch_available,
+    print_peak,
+    torch_peer,
     training_flops_per_step,
 )
 
@@ -52,17 +51,8 @@ def main() -> None:
     parser.add_argument("--no-torch", action="store_true", help="skip the PyTorch reference")
     args = parser.parse_args()
     print(machine())
-    peak = matmul_peak()
-    print(f"fp32 matmul peak (jnp.dot, square 1024-3072): {peak:,.0f} GFLOP/s")
-    use_torch = not args.no_torch and torch_available()
-    if use_torch:
-        import_peers()
-        import torch
-        import torch_ppo
-
-        print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    elif not args.no_torch:
-        print("torch not installed (pip install torch==2.13.0): JAX figures only")
+    peak = print_peak()
+    torch_ppo = torch_peer(args.no_torch)
     for env_id in args.env:
         sps, compile_s, flops = jax_throughput(env_id, args.updates)
         gflops = sps * flops / 1e9
@@ -70,7 +60,7 @@ def main() -> None:
             f"{env_id}: JAX {sps:,.0f} steps/s (first call {compile_s:.1f}s); "
             f"{flops / 1e6:.1f} MFLOP/step -> {gflops:.0f} GFLOP/s = {gflops / peak:.0%} of peak"
         )
-        if use_torch:
+        if torch_ppo is not None:
             torch_sps = torch_ppo.train_throughput(env_id, updates=args.updates)
             line += f"; PyTorch {torch_sps:,.0f} steps/s; ratio JAX/PyTorch {sps / torch_sps:.2f}x"
         print(line, flush=True)

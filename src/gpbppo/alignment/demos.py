@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.envs.registry import canonical_id, make
+from gpbppo.evaluation.scenarios import act
 from gpbppo.policy import Policy
 from gpbppo.preferences import validate_preference
 
@@ -188,11 +189,7 @@ def _record(network, env, horizon, greedy, params, env_params, preference, keys)
 
         def step(carry, step_key):
             obs, state = carry
-            logits, _ = network.apply(params, obs[None], preference[None])
-            if greedy:
-                action = jnp.argmax(logits[0])
-            else:
-                action = jax.random.categorical(step_key, logits[0])
+            action = act(network, params, obs, preference, step_key, greedy)
             next_obs, state, _, _, _ = env.step(step_key, state, action, env_params)
             return (next_obs, state), (obs, action.astype(jnp.int32))
 

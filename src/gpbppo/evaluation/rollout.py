@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from gpbppo.evaluation.scenarios import act
 from gpbppo.policy import Policy
 from gpbppo.preferences import validate_preference
 
@@ -60,11 +61,7 @@ def _episode_batch(network, env, horizon, greedy, net_params, env_params, key, i
 
         def step(carry, step_key):
             obs, state, total = carry
-            logits, _ = network.apply(net_params, obs[None], preference[None])
-            if greedy:
-                action = jnp.argmax(logits[0])
-            else:
-                action = jax.random.categorical(step_key, logits[0])
+            action = act(network, net_params, obs, preference, step_key, greedy)
             obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
             return (obs, state, total + reward), None
 

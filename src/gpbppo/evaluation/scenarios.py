@@ -21,7 +21,9 @@ from gpbppo.envs.gathering import EnvParams, GatheringEnv
 from gpbppo.networks import ActorCritic
 
 
-def _act(network: ActorCritic, params, obs, preference, key, greedy: bool) -> jax.Array:
+def act(network: ActorCritic, params, obs, preference, key, greedy: bool) -> jax.Array:
+    """One action for one observation ``(H, W, C)`` at ``preference (K,)``: sampled, or the
+    most likely with ``greedy``."""
     logits, _ = network.apply(params, obs[None], preference[None])
     if greedy:
         return jnp.argmax(logits[0])
@@ -66,7 +68,7 @@ def _time_shift_batch(network, env, greedy, params_stack, env_params, prefs, ind
             obs, state = carry
             w, i, step_key = inputs
             params = jax.tree.map(lambda p: p[i], params_stack)
-            action = _act(network, params, obs, w, step_key, greedy)
+            action = act(network, params, obs, w, step_key, greedy)
             obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
             return (obs, state), (reward, action)
 
@@ -163,7 +165,7 @@ def lookahead_preference(
             state = carry
             region = env.region_of(state, env_params)
             obs = env.observe(state, env_params)
-            action = _act(network, params, obs, preference, step_key, greedy=False)
+            action = act(network, params, obs, preference, step_key, greedy=False)
             _, state, _, _, _ = env.step(step_key, state, action, env_params)
             return state, region
 
@@ -219,7 +221,7 @@ def region_shift_episodes(
                 length,
             )
             obs = env.observe(state, env_params)
-            action = _act(network, params, obs, preference, act_key, greedy)
+            action = act(network, params, obs, preference, act_key, greedy)
             old_region = env.region_of(state, env_params)
             _, state, reward, _, _ = env.step(act_key, state, action, env_params)
             region = env.region_of(state, env_params)  # a collect steps into the item's cell

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.envs.gathering import ACTION_NAMES
-from gpbppo.evaluation.scenarios import lookahead_preference, shift_schedule
+from gpbppo.evaluation.scenarios import act, lookahead_preference, shift_schedule
 from gpbppo.policy import Policy
 
 
@@ -45,8 +45,7 @@ def _trace_schedule(network, env, params, env_params, schedule, key):
     def step(carry, inputs):
         obs, state = carry
         w, step_key = inputs
-        logits, _ = network.apply(params, obs[None], w[None])
-        action = jax.random.categorical(step_key, logits[0])
+        action = act(network, params, obs, w, step_key, greedy=False)
         obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
         return (obs, state), _step_record(env, env_params, state, action, reward, w)
 
@@ -68,8 +67,7 @@ def _trace_region(network, env, horizon, rollouts, length, params, env_params, s
             network, params, env, env_params, state, preference, look_key, rollouts, length
         )
         obs = env.observe(state, env_params)
-        logits, _ = network.apply(params, obs[None], preference[None])
-        action = jax.random.categorical(act_key, logits[0])
+        action = act(network, params, obs, preference, act_key, greedy=False)
         _, state, reward, _, _ = env.step(act_key, state, action, env_params)
         record = _step_record(env, env_params, state, action, reward, preference)
         return (state, preference), record
