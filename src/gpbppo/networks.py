@@ -1,7 +1,9 @@
 """The GPB PPO actor-critic (SPEC §3): CNN trunk over the preference-augmented grid, a dense
-layer, the raw preference concatenated again, an actor head and a vector critic head.
+layer, the raw preference concatenated again, an actor head and a vector critic head; and its
+MLP twin for vector observations (MO-Gymnasium environments), which shares the heads.
 
-Shapes: ``obs (..., H, W, C)``, ``preference (..., K)`` -> ``logits (..., A)``, ``values (..., K)``.
+Shapes: ``obs (..., H, W, C)`` (or ``(..., D)`` for the MLP), ``preference (..., K)`` ->
+``logits (..., A)``, ``values (..., K)``.
 """
 
 from __future__ import annotations
@@ -151,19 +153,66 @@ class ActorCritic(nn.Module):
         x = x.reshape(x.shape[0], -1)
         ortho = nn.initializers.orthogonal
         x = nn.relu(nn.Dense(self.trunk_features, kernel_init=ortho(np.sqrt(2)))(x))
-        x = jnp.concatenate([x, w], axis=-1)  # the raw preference, concatenated again
-
-        a = nn.relu(nn.Dense(self.head_features, kernel_init=ortho(np.sqrt(2)))(x))
-        logits = nn.Dense(self.num_actions, kernel_init=ortho(0.01))(a)
-        v = nn.relu(nn.Dense(self.head_features, kernel_init=ortho(np.sqrt(2)))(x))
-        values = nn.Dense(self.num_objectives, kernel_init=ortho(1.0))(v)
+        logits, values = heads(x, w, self.num_actions, self.num_objectives, self.head_features)
         return (
             logits.reshape(*batch_shape, self.num_actions),
             values.reshape(*batch_shape, self.num_objectives),
         )
 
 
-def init_params(network: ActorCritic, key: jax.Array, obs_shape: tuple[int, ...]) -> dict:
+def heads(
+    x: jax.Array, w: jax.Array, num_actions: int, num_objectives: int, features: int
+) -> tuple[jax.Array, jax.Array]:
+    """The actor and vector-critic heads both networks share, called inside a module's
+    compact ``__call__``: the trunk's features ``x (B, F)`` with the raw preference ``w (B, K)``
+    concatenated again, then two dense layers each -> ``logits (B, A)``, ``values (B, K)``."""
+    ortho = nn.initializers.orthogonal
+    x = jnp.concatenate([x, w], axis=-1)
+    a = nn.relu(nn.Dense(features, kernel_init=ortho(np.sqrt(2)))(x))
+    logits = nn.Dense(num_actions, kernel_init=ortho(0.01))(a)
+    v = nn.relu(nn.Dense(features, kernel_init=ortho(np.sqrt(2)))(x))
+    values = nn.Dense(num_objectives, kernel_init=ortho(1.0))(v)
+    return logits, values
+
+
+class MLPActorCritic(nn.Module):
+    """The same actor and vector critic over vector observations (MO-Gymnasium's ``Box``
+    spaces): the observation, scaled to ``[-1, 1]`` by its space's bounds, concatenated with
+    the preference, through a dense trunk, then the shared ``heads``.
+
+    Shapes: ``obs (..., D)``, ``preference (..., K)`` -> ``logits (..., A)``, ``values (..., K)``.
+
+    Attributes:
+        observation_low, observation_high: ``(D,)`` bounds of the observation space.
+        mlp_features: widths of the dense trunk's layers.
+    """
+
+    num_actions: int
+    num_objectives: int
+    observation_low: tuple[float, ...]
+    observation_high: tuple[float, ...]
+    mlp_features: Sequence[int] = (128, 128)
+    head_features: int = 128
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
+        batch_shape = obs.shape[:-1]
+        low = jnp.asarray(self.observation_low, jnp.float32)
+        span = jnp.maximum(jnp.asarray(self.observation_high, jnp.float32) - low, 1e-6)
+        x = 2.0 * (obs.astype(jnp.float32) - low) / span - 1.0
+        x = x.reshape(-1, obs.shape[-1])
+        w = preference.reshape(-1, preference.shape[-1])
+        x = jnp.concatenate([x, w], axis=-1)  # the preference-augmented observation
+        for features in self.mlp_features:
+            x = nn.relu(nn.Dense(features, kernel_init=nn.initializers.orthogonal(np.sqrt(2)))(x))
+        logits, values = heads(x, w, self.num_actions, self.num_objectives, self.head_features)
+        return (
+            logits.reshape(*batch_shape, self.num_actions),
+            values.reshape(*batch_shape, self.num_objectives),
+        )
+
+
+def init_params(network: nn.Module, key: jax.Array, obs_shape: tuple[int, ...]) -> dict:
     """Initialise parameters for one network (call once per seed, then stack: vmapping the
     orthogonal initialiser was seen to hang under jit)."""
     obs = jnp.zeros((1, *obs_shape), jnp.float32)

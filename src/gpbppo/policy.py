@@ -1,19 +1,24 @@
-"""A trained policy reloaded for inference: ``load_policy(path).act(obs, preference, key)``."""
+"""A trained policy reloaded for inference: ``load_policy(path).act(obs, preference, key)``.
+
+``Policy.eval(obs, w)`` and ``Policy.gamma`` are the interface MORL-Baselines' evaluation
+helpers (``eval_mo``, ``policy_evaluation_mo``) call, so a trained policy can be evaluated by
+them on the MO-Gymnasium environment it was trained on.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.checkpoint import CheckpointError, latest_checkpoint, read_checkpoint, unflatten_named
-from gpbppo.envs.gathering import EnvParams, GatheringEnv
-from gpbppo.envs.registry import make
-from gpbppo.networks import ActorCritic, init_params
+from gpbppo.envs.registry import make_env
+from gpbppo.networks import ActorCritic, MLPActorCritic, init_params
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.ppo.train import make_network
 from gpbppo.preferences import validate_preference
@@ -23,15 +28,16 @@ from gpbppo.preferences import validate_preference
 class Policy:
     """A preference-conditioned policy with its environment.
 
-    ``act``, ``logits`` and ``values`` take one observation ``(H, W, C)`` or a batch
-    ``(..., H, W, C)`` with a preference ``(K,)`` (shared) or ``(..., K)``.
+    ``act``, ``logits`` and ``values`` take one observation (``env.observation_shape``: ``(H, W,
+    C)`` for the gathering grids, ``(D,)`` for vector observations) or a batch ``(..., *shape)``
+    with a preference ``(K,)`` (shared) or ``(..., K)``.
     """
 
-    network: ActorCritic
+    network: ActorCritic | MLPActorCritic
     params: dict
     config: PPOConfig
-    env: GatheringEnv
-    env_params: EnvParams
+    env: Any  # the JAX environment, or a ``HostEnvSpec`` for a host-side MO-Gymnasium env
+    env_params: Any  # None for a host-side env
     meta: dict
 
     @property
@@ -56,12 +62,13 @@ class Policy:
     def _batched(self, obs, preference):
         obs = jnp.asarray(obs, jnp.float32)
         w = self.check_preference(preference)
-        if obs.shape[-3:] != self.env.observation_shape:
+        shape = tuple(self.env.observation_shape)
+        if obs.shape[obs.ndim - len(shape) :] != shape:
             raise ValueError(
                 f"observation has shape {obs.shape}, expected (..., "
-                f"{', '.join(map(str, self.env.observation_shape))}) for {self.env_id}"
+                f"{', '.join(map(str, shape))}) for {self.env_id}"
             )
-        w = jnp.broadcast_to(w, (*obs.shape[:-3], self.num_objectives))
+        w = jnp.broadcast_to(w, (*obs.shape[: obs.ndim - len(shape)], self.num_objectives))
         return self._forward(self.params, obs, w)
 
     def logits(self, obs, preference) -> jax.Array:
@@ -79,9 +86,25 @@ class Policy:
             return jnp.argmax(logits, axis=-1)
         return jax.random.categorical(key, logits)
 
+    @property
+    def gamma(self) -> float:
+        """The discount the policy was trained with (MORL-Baselines' ``agent.gamma``)."""
+        return float(self.config.gamma)
+
+    def eval(self, obs, w) -> int:
+        """The greedy action (``int``) for one observation under preference ``w``: the agent
+        interface of MORL-Baselines' ``eval_mo`` / ``policy_evaluation_mo``."""
+        logits = self.logits(np.asarray(obs, np.float32), np.asarray(w, np.float32))
+        if logits.ndim != 1:
+            raise ValueError(
+                f"eval takes one observation of shape {tuple(self.env.observation_shape)}, "
+                f"got a batch {tuple(np.shape(obs))}; use act(..., greedy=True) for batches"
+            )
+        return int(jnp.argmax(logits))
+
 
 def policy_from_params(config: PPOConfig, params: dict, meta: dict | None = None) -> Policy:
-    env, env_params = make(config.env_id)
+    env, env_params = make_env(config.env_id, config.rollout)
     return Policy(make_network(config, env), params, config, env, env_params, meta or {})
 
 
@@ -93,7 +116,7 @@ def load_policy(path: str | Path) -> Policy:
         config = PPOConfig.from_dict(meta["config"])
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"{file} has an invalid config in its header ({err})") from err
-    env, _ = make(config.env_id)
+    env, _ = make_env(config.env_id, config.rollout)
     network = make_network(config, env)
     template = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
     params = unflatten_named(template, arrays, "state/params")

@@ -14,7 +14,7 @@ from gpbppo.preferences import SELECTED_PREFERENCES, format_preference
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from gpbppo.envs.registry import canonical_id, make
+    from gpbppo.envs.registry import is_gathering, make_env
     from gpbppo.ppo.config import PPOConfig
     from gpbppo.preferences import parse_preference
     from gpbppo.training import load_run_config, train
@@ -31,8 +31,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise ValueError("give --out DIR for a new run, or --resume DIR to continue one")
-    env_id = canonical_id(args.env).removesuffix("-v0")
-    env, _ = make(env_id)
+    env_id = args.env.removesuffix("-v0") if is_gathering(args.env) else args.env
+    env, _ = make_env(env_id, args.rollout)
     preference = None
     if args.preference is not None:
         preference = tuple(float(v) for v in parse_preference(args.preference, env.num_objectives))
@@ -43,6 +43,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         preference=preference,
         num_envs=args.num_envs,
         learning_rate=args.lr,
+        rollout=args.rollout,
+        **_config_options(args.set),
     ).validate(env.num_objectives)
     out = Path(args.out)
     kind = f"standard PPO at {format_preference(preference)}" if preference else "GPB PPO"
@@ -51,6 +53,30 @@ def cmd_train(args: argparse.Namespace) -> int:
     train(config, seed=args.seed, out=out, progress=not args.quiet)
     print(f"done in {time.perf_counter() - start:.0f}s; checkpoint in {out / 'checkpoints'}")
     return 0
+
+
+def _config_options(pairs: list[str] | None) -> dict:
+    """``["gamma=0.99", "mlp_features=[64,64]"]`` -> config fields (values parsed as JSON)."""
+    from gpbppo.ppo.config import PPOConfig
+
+    fields = PPOConfig.__dataclass_fields__
+    options = {}
+    for pair in pairs or []:
+        name, sep, text = pair.partition("=")
+        if not sep or name not in fields:
+            raise ValueError(
+                f"--set takes FIELD=VALUE with a config field, got {pair!r} "
+                f"(fields: {', '.join(fields)})"
+            )
+        if isinstance(fields[name].default, str):
+            value = text  # string fields as written (sampling=0.05 is the string "0.05")
+        else:
+            try:
+                value = json.loads(text)
+            except json.JSONDecodeError as err:
+                raise ValueError(f"--set {name}: {text!r} is not a JSON value ({err})") from None
+        options[name] = tuple(value) if isinstance(value, list) else value
+    return options
 
 
 def _evaluation_rows(policy, prefs, episodes: int, seed: int, greedy: bool, progress: bool):

@@ -63,7 +63,19 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train GPB PPO; with --preference, standard PPO at that fixed "
         "preference (the same trainer).",
     )
-    t.add_argument("--env", default="gather-2obj", help="environment id (gather-2obj, gather-3obj)")
+    t.add_argument(
+        "--env",
+        default="gather-2obj",
+        help="environment id: gather-2obj, gather-3obj, deep-sea-treasure-v0, "
+        "resource-gathering-v0 (JAX), or any MO-Gymnasium id such as four-room-v0 (host)",
+    )
+    t.add_argument(
+        "--rollout",
+        choices=["auto", "jax", "host"],
+        default="auto",
+        help="where the envs are stepped: compiled JAX, MO-Gymnasium on the host, or auto "
+        "(JAX where the id has a JAX version)",
+    )
     t.add_argument(
         "--steps", type=_positive_int, default=9_000_000, help="environment steps (accepts 9e6)"
     )
@@ -86,6 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--num-envs", type=_positive_int, default=16, help="parallel environments")
     t.add_argument("--lr", type=float, default=3e-4, help="initial learning rate")
+    t.add_argument(
+        "--set",
+        action="append",
+        metavar="FIELD=VALUE",
+        help="any other config field, e.g. --set gamma=0.99 --set mlp_features=[64,64] "
+        "(repeatable; values are JSON)",
+    )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=c.cmd_train)
 

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpbppo.envs.functional import AutoReset
 from gpbppo.struct import pytree_dataclass
 
 SEABED = -10.0
@@ -60,11 +61,15 @@ class DSTState:
 
 
 @dataclass(frozen=True)
-class DeepSeaTreasure:
+class DeepSeaTreasure(AutoReset):
     """The functional environment: ``reset(key, params)``, ``step(key, state, action, params)``."""
 
     num_actions: int = 4
     num_objectives: int = 2
+    observation_shape: tuple[int, ...] = (2,)
+    # MO-Gymnasium's observation-space bounds (the network scales observations by them)
+    observation_low: tuple[float, ...] = (0.0, 0.0)
+    observation_high: tuple[float, ...] = (11.0, 11.0)
 
     def default_params(self) -> DSTParams:
         return DSTParams(jnp.asarray(CONVEX_MAP), jnp.asarray(100, jnp.int32))

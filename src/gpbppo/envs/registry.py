@@ -1,7 +1,13 @@
-"""``make(id) -> (env, params)`` over the registered gathering variants.
+"""``make(id) -> (env, params)`` over the registered JAX environments.
 
-Ids are versioned (``gather-2obj-v0``); the bare preset name (``gather-2obj``) is an alias of
-its latest version. ``make_from_spec`` builds any variant from data, so new layouts need no code.
+The gathering variants' ids are versioned (``gather-2obj-v0``); the bare preset name
+(``gather-2obj``) is an alias of its latest version. ``make_from_spec`` builds any variant from
+data, so new layouts need no code. The JAX ports of MO-Gymnasium environments keep
+MO-Gymnasium's ids (``deep-sea-treasure-v0``, ``resource-gathering-v0``).
+
+``make_env(id, rollout)`` is what the trainer and the policy use: a JAX environment where there
+is one (rollout ``"auto"`` or ``"jax"``), else any MO-Gymnasium id as a ``HostEnvSpec`` (rollout
+``"host"``, stepped on the host, ``params`` None).
 """
 
 from __future__ import annotations
@@ -12,27 +18,39 @@ from dataclasses import replace
 import jax.numpy as jnp
 import numpy as np
 
+from gpbppo.envs.deep_sea_treasure import DeepSeaTreasure
 from gpbppo.envs.gathering.env import GatheringEnv
 from gpbppo.envs.gathering.layouts import PRESETS, GatheringSpec, parse_regions, parse_walls
 from gpbppo.envs.gathering.types import EnvParams
+from gpbppo.envs.resource_gathering import ResourceGathering
 
 VERSION = "v0"
+# JAX ports of MO-Gymnasium environments, under MO-Gymnasium's ids
+PORTS = {"deep-sea-treasure-v0": DeepSeaTreasure, "resource-gathering-v0": ResourceGathering}
+ROLLOUTS = ("auto", "jax", "host")
 
 
 def registered_ids() -> list[str]:
-    """All versioned environment ids."""
+    """All versioned ids of the gathering variants (the environments of SPEC §1)."""
     return [f"{name}-{VERSION}" for name in PRESETS]
+
+
+def is_gathering(env_id: str) -> bool:
+    """Whether ``env_id`` names a gathering variant (alias or versioned)."""
+    name = env_id[: -len(VERSION) - 1] if env_id.endswith(f"-{VERSION}") else env_id
+    return name in PRESETS
 
 
 def canonical_id(env_id: str) -> str:
     """The versioned id for ``env_id`` (alias or versioned); ``ValueError`` if unknown."""
+    if env_id in PORTS:
+        return env_id
     name = env_id[: -len(VERSION) - 1] if env_id.endswith(f"-{VERSION}") else env_id
     if name not in PRESETS:
-        close = difflib.get_close_matches(env_id, list(PRESETS) + registered_ids(), n=1)
+        known = registered_ids() + list(PORTS)
+        close = difflib.get_close_matches(env_id, list(PRESETS) + known, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ValueError(
-            f"unknown environment id {env_id!r}{hint} (known: {', '.join(registered_ids())})"
-        )
+        raise ValueError(f"unknown environment id {env_id!r}{hint} (known: {', '.join(known)})")
     return f"{name}-{VERSION}"
 
 
@@ -96,9 +114,45 @@ def make_from_spec(spec: GatheringSpec) -> tuple[GatheringEnv, EnvParams]:
     return env, params
 
 
-def make(env_id: str, **overrides) -> tuple[GatheringEnv, EnvParams]:
-    """``(env, params)`` of a registered id; keyword ``overrides`` replace spec fields."""
+def make(env_id: str, **overrides):
+    """``(env, params)`` of a registered JAX environment; for a gathering variant, keyword
+    ``overrides`` replace spec fields."""
+    if env_id in PORTS:
+        if overrides:
+            raise ValueError(f"{env_id} takes no overrides, got {', '.join(overrides)}")
+        env = PORTS[env_id]()
+        return env, env.default_params()
     spec = spec_of(env_id)
     if overrides:
         spec = replace(spec, **overrides)
     return make_from_spec(spec)
+
+
+def make_env(env_id: str, rollout: str = "auto"):
+    """``(env, params)`` for training or inference: a JAX environment (``rollout`` "auto" or
+    "jax") or a MO-Gymnasium one stepped on the host (``rollout`` "host", or "auto" for an id
+    with no JAX version): ``(HostEnvSpec, None)``."""
+    if rollout not in ROLLOUTS:
+        raise ValueError(f"rollout must be one of {', '.join(ROLLOUTS)}, got {rollout!r}")
+    if is_gathering(env_id) and rollout == "host":
+        raise ValueError(
+            f"{env_id} runs in JAX only; use gpbppo/{env_id} through gymnasium for the host"
+        )
+    if rollout != "host" and (env_id in PORTS or is_gathering(env_id)):
+        return make(env_id)
+    if rollout == "jax":
+        raise ValueError(
+            f"{env_id} has no JAX version (JAX environments: "
+            f"{', '.join(registered_ids() + list(PORTS))}); use rollout 'host' or 'auto'"
+        )
+    from gpbppo.envs.mo_gym import host_spec
+
+    try:
+        return host_spec(env_id), None
+    except ValueError as err:
+        if "unknown environment id" in str(err):
+            raise ValueError(
+                f"{err} (JAX environments: {', '.join(registered_ids() + list(PORTS))}; "
+                "or any MO-Gymnasium id)"
+            ) from None
+        raise

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpbppo.envs.functional import AutoReset
 from gpbppo.struct import pytree_dataclass
 
 GOLD, GEM, HOME = (0, 2), (1, 4), (4, 2)
@@ -52,12 +53,16 @@ def _at(position: jax.Array, cell: tuple[int, int]) -> jax.Array:
 
 
 @dataclass(frozen=True)
-class ResourceGathering:
+class ResourceGathering(AutoReset):
     """The functional environment: ``reset(key, params)``, ``step(key, state, action, params)``."""
 
     size: int = 5
     num_actions: int = 4
     num_objectives: int = 3
+    observation_shape: tuple[int, ...] = (4,)
+    # MO-Gymnasium's observation-space bounds (the network scales observations by them)
+    observation_low: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    observation_high: tuple[float, ...] = (5.0, 5.0, 5.0, 5.0)
 
     def default_params(self) -> RGParams:
         return RGParams(jnp.asarray(100, jnp.int32), jnp.asarray(KILL_PROBABILITY, jnp.float32))

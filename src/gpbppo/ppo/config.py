@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from gpbppo.envs.registry import ROLLOUTS
 from gpbppo.preferences import SAMPLINGS, validate_preference
 
 VALUE_LOSSES = ("vector", "scalar")
@@ -15,7 +16,11 @@ class PPOConfig:
     """Hyperparameters of GPB PPO (and of standard PPO, which fixes ``preference``)."""
 
     env_id: str = "gather-2obj"
-    """Registered environment id (``gpbppo.make``)."""
+    """A JAX environment id (``gpbppo.make``) or any MO-Gymnasium id (see ``rollout``)."""
+    rollout: str = "auto"
+    """Where the rollout runs: "jax" (compiled with the update; the library's environments),
+    "host" (MO-Gymnasium vector environments stepped in Python, feeding the same learner), or
+    "auto" (JAX where the id has a JAX version, else host)."""
     total_steps: int = 9_000_000
     """Environment steps over all parallel environments (Table A.1: 9e6)."""
     num_envs: int = 16
@@ -51,6 +56,8 @@ class PPOConfig:
     conv_features: tuple[int, ...] = (32, 32)
     trunk_features: int = 128
     head_features: int = 128
+    mlp_features: tuple[int, ...] = (128, 128)
+    """Dense trunk widths for vector observations (MO-Gymnasium environments)."""
 
     # ---------------------------------------------------------------- derived
     @property
@@ -120,6 +127,14 @@ class PPOConfig:
                 f"config.value_loss must be one of {', '.join(VALUE_LOSSES)}, "
                 f"got {self.value_loss!r}"
             )
+        if self.rollout not in ROLLOUTS:
+            raise ValueError(
+                f"config.rollout must be one of {', '.join(ROLLOUTS)}, got {self.rollout!r}"
+            )
+        if not self.mlp_features or any(not isinstance(f, int) or f < 1 for f in self.mlp_features):
+            raise ValueError(
+                f"config.mlp_features must be positive integers, got {self.mlp_features!r}"
+            )
         if not self.conv_features or any(
             not isinstance(f, int) or f < 1 for f in self.conv_features
         ):
@@ -141,7 +156,7 @@ class PPOConfig:
         if unknown:
             raise ValueError(f"unknown config fields: {', '.join(sorted(unknown))}")
         data = dict(data)
-        for name in ("conv_features", "preference"):
+        for name in ("conv_features", "mlp_features", "preference"):
             if data.get(name) is not None:
                 data[name] = tuple(data[name])
         return cls(**data)

@@ -1,5 +1,11 @@
 """GPB PPO as pure, jittable functions (PureJaxRL style): ``make_train(config) -> train(key)``.
 
+An update is ``collect`` (roll out ``num_steps`` steps of ``num_envs`` envs: ``policy_step``,
+the envs' step, ``record``), ``batch`` (GAE on the rollout) and ``learn`` (the PPO epochs).
+Here the rollout is compiled with the rest; ``ppo.host.HostPPO`` steps MO-Gymnasium envs on
+the host between the same ``policy_step`` and ``record`` and feeds the same ``batch`` and
+``learn``.
+
 One code path serves GPB PPO (each environment samples its preference, resampled every
 ``resample_every`` episodes) and standard PPO (``config.preference`` fixed for every env).
 The loop over updates is split in chunks (``PPO.run``) so the host can report progress and
@@ -10,15 +16,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv
-from gpbppo.envs.registry import make
-from gpbppo.networks import ActorCritic, init_params
+from gpbppo.envs.registry import make_env
+from gpbppo.networks import ActorCritic, MLPActorCritic, init_params
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.ppo.losses import clipped_surrogate, gae, normalize, scalarize
 from gpbppo.preferences import make_sampler, validate_preference
@@ -41,8 +47,8 @@ class RunnerState:
 
     params: dict
     opt_state: optax.OptState
-    env_state: EnvState  # batched over (num_envs,)
-    obs: jax.Array  # (num_envs, H, W, C)
+    env_state: Any  # the JAX envs' states, batched over (num_envs,); None on the host path
+    obs: jax.Array  # (num_envs, *observation_shape)
     preference: jax.Array  # (num_envs, K)
     fixed_preference: jax.Array  # (K,) standard PPO's preference; unused when sampling
     episodes_since_resample: jax.Array  # (num_envs,) int32
@@ -57,7 +63,7 @@ class RunnerState:
 class Transition:
     """One rollout step of every env: the stored tuple (s, a, r_vec, w, done) plus PPO extras."""
 
-    obs: jax.Array  # (N, H, W, C)
+    obs: jax.Array  # (N, *observation_shape)
     action: jax.Array  # (N,)
     log_prob: jax.Array  # (N,)
     value: jax.Array  # (N, K)
@@ -65,7 +71,7 @@ class Transition:
     preference: jax.Array  # (N, K)
     terminated: jax.Array  # (N,)
     done: jax.Array  # (N,)
-    next_obs: jax.Array  # (N, H, W, C) the observation reached, before auto-reset
+    next_obs: jax.Array  # (N, *observation_shape) the observation reached, before auto-reset
     episode_return: jax.Array  # (N,) the finished episode's return where done
     episode_rewards: jax.Array  # (N, K) the finished episode's objective rewards where done
 
@@ -92,7 +98,18 @@ METRIC_NAMES = (
 )
 
 
-def make_network(config: PPOConfig, env: GatheringEnv) -> ActorCritic:
+def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
+    """The CNN actor-critic for grid observations ``(H, W, C)``, the MLP one for vector
+    observations ``(D,)`` (whose bounds ``env.observation_low/high`` scale the input)."""
+    if len(env.observation_shape) == 1:
+        return MLPActorCritic(
+            num_actions=env.num_actions,
+            num_objectives=env.num_objectives,
+            observation_low=tuple(float(v) for v in env.observation_low),
+            observation_high=tuple(float(v) for v in env.observation_high),
+            mlp_features=tuple(config.mlp_features),
+            head_features=config.head_features,
+        )
     return ActorCritic(
         num_actions=env.num_actions,
         num_objectives=env.num_objectives,
@@ -107,14 +124,20 @@ class PPO:
     """The trainer for one configuration; its methods are pure functions of JAX values."""
 
     config: PPOConfig
-    env: GatheringEnv
-    env_params: EnvParams
-    network: ActorCritic
+    env: Any  # a JAX environment (``AutoReset``) or, for ``HostPPO``, a ``HostEnvSpec``
+    env_params: Any  # the JAX environment's params; None on the host path
+    network: ActorCritic | MLPActorCritic
 
     @classmethod
     def create(cls, config: PPOConfig) -> PPO:
-        env, env_params = make(config.env_id)
+        """The trainer of ``config``: this class for a JAX rollout, ``HostPPO`` for a
+        MO-Gymnasium environment stepped on the host (``config.rollout``)."""
+        env, env_params = make_env(config.env_id, config.rollout)
         config.validate(env.num_objectives)
+        if env_params is None:
+            from gpbppo.ppo.host import HostPPO
+
+            cls = HostPPO
         return cls(config, env, env_params, make_network(config, env))
 
     # ------------------------------------------------------------ optimiser
@@ -151,9 +174,7 @@ class PPO:
         fixed = jnp.asarray(validate_preference(preference, k))
         key, net_key, reset_key, pref_key = jax.random.split(key, 4)
         params = init_params(self.network, net_key, self.env.observation_shape)
-        obs, env_state = jax.vmap(self.env.reset, in_axes=(0, None))(
-            jax.random.split(reset_key, c.num_envs), self.env_params
-        )
+        obs, env_state = self.init_envs(reset_key)
         zeros = jnp.zeros((c.num_envs,), jnp.float32)
         return RunnerState(
             params=params,
@@ -172,6 +193,11 @@ class PPO:
             update=jnp.zeros((), jnp.int32),
         )
 
+    def init_envs(self, key: jax.Array) -> tuple[jax.Array, Any]:
+        """First observations ``(num_envs, ...)`` and states of the envs."""
+        keys = jax.random.split(key, self.config.num_envs)
+        return jax.vmap(self.env.reset, in_axes=(0, None))(keys, self.env_params)
+
     def init_many(self, keys: jax.Array, preferences=None) -> RunnerState:
         """Runs stacked along a leading axis, initialised one by one (see ``init_params``)."""
         prefs = [None] * len(keys) if preferences is None else list(preferences)
@@ -181,17 +207,34 @@ class PPO:
         return jax.tree.map(lambda *xs: jnp.stack(xs), *runs)
 
     # -------------------------------------------------------------- rollout
-    def _env_step(self, runner: RunnerState, _) -> tuple[RunnerState, Transition]:
-        c = self.config
-        key, act_key, step_key, pref_key = jax.random.split(runner.key, 4)
-        logits, value = self.network.apply(runner.params, runner.obs, runner.preference)
-        action = jax.random.categorical(act_key, logits)
+    def policy_step(
+        self, params: dict, obs: jax.Array, preference: jax.Array, key: jax.Array
+    ) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """Sample actions for a batch of observations: ``(action (N,), log_prob (N,), value
+        (N, K))``."""
+        logits, value = self.network.apply(params, obs, preference)
+        action = jax.random.categorical(key, logits)
         log_prob = jnp.take_along_axis(
             jax.nn.log_softmax(logits), action[:, None], axis=-1
         ).squeeze(-1)
-        obs, env_state, reward, terminated, truncated, final_obs = self.env.step_autoreset_batch(
-            jax.random.split(step_key, c.num_envs), runner.env_state, action, self.env_params
-        )
+        return action, log_prob, value
+
+    def record(
+        self,
+        runner: RunnerState,
+        acted: tuple[jax.Array, jax.Array, jax.Array],
+        stepped: tuple[jax.Array, ...],
+        pref_key: jax.Array,
+    ) -> tuple[RunnerState, Transition]:
+        """The bookkeeping of one rollout step, whichever path stepped the envs.
+
+        ``acted = policy_step(...)``; ``stepped = (obs, reward, terminated, truncated,
+        final_obs)`` of a same-step auto-resetting vector env. Returns the runner at the next
+        observation (episode sums, preference resampling) and the step's ``Transition``.
+        """
+        c = self.config
+        action, log_prob, value = acted
+        obs, reward, terminated, truncated, final_obs = stepped
         done = terminated | truncated
 
         episode_return = runner.episode_return + scalarize(reward, runner.preference)
@@ -214,15 +257,26 @@ class PPO:
         resample = count >= c.resample_every
         fresh = self.sample_preferences(pref_key, runner.fixed_preference)
         runner = runner.replace(
-            env_state=env_state,
             obs=obs,
             preference=jnp.where(resample[:, None], fresh, runner.preference),
             episodes_since_resample=jnp.where(resample, 0, count),
             episode_return=jnp.where(done, 0.0, episode_return),
             episode_rewards=jnp.where(done[:, None], 0.0, episode_rewards),
-            key=key,
         )
         return runner, transition
+
+    def _env_step(self, runner: RunnerState, _) -> tuple[RunnerState, Transition]:
+        """One step of the JAX rollout: act, step every env (auto-reset), record."""
+        key, act_key, step_key, pref_key = jax.random.split(runner.key, 4)
+        acted = self.policy_step(runner.params, runner.obs, runner.preference, act_key)
+        obs, env_state, reward, terminated, truncated, final_obs = self.env.step_autoreset_batch(
+            jax.random.split(step_key, self.config.num_envs),
+            runner.env_state,
+            acted[0],
+            self.env_params,
+        )
+        runner = runner.replace(env_state=env_state, key=key)
+        return self.record(runner, acted, (obs, reward, terminated, truncated, final_obs), pref_key)
 
     def _normalize_rewards(
         self, stats: RewardStats, traj: Transition
@@ -301,9 +355,12 @@ class PPO:
     def collect(self, runner: RunnerState) -> tuple[RunnerState, Minibatch, dict]:
         """Roll out ``num_steps`` steps and compute GAE: the update's batch ``(batch_size, ...)``
         and the rollout's metrics (finished episodes' returns)."""
-        c = self.config
-        runner, traj = jax.lax.scan(self._env_step, runner, None, c.num_steps)
+        runner, traj = jax.lax.scan(self._env_step, runner, None, self.config.num_steps)
+        return self.batch(runner, traj)
 
+    def batch(self, runner: RunnerState, traj: Transition) -> tuple[RunnerState, Minibatch, dict]:
+        """A rollout ``traj (T, N, ...)`` -> the update's batch, with GAE and the metrics."""
+        c = self.config
         reward_stats, rewards = runner.reward_stats, traj.reward
         if c.normalize_rewards:
             reward_stats, rewards = self._normalize_rewards(reward_stats, traj)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
+from gpbppo.envs.functional import AutoReset
 from gpbppo.envs.gathering.types import EnvParams, EnvState
 
 NUM_ACTIONS = 8
@@ -54,7 +55,7 @@ def top_indices(scores: jax.Array, k: int) -> jax.Array:
 
 
 @dataclass(frozen=True)
-class GatheringEnv:
+class GatheringEnv(AutoReset):
     """Static structure of a gathering environment (fixes every array shape).
 
     Attributes:
@@ -137,50 +138,6 @@ class GatheringEnv:
         terminated = jnp.zeros((), bool)
         truncated = time >= params.max_steps
         return self.observe(new_state, params), new_state, reward, terminated, truncated
-
-    def step_autoreset(
-        self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams
-    ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, jax.Array]:
-        """``step``, then reset where the episode ended.
-
-        Returns ``(obs, state, reward, terminated, truncated, final_obs)``: ``obs``/``state``
-        already belong to the next episode where it ended; ``final_obs`` is the observation
-        the transition reached (what the value must bootstrap from on truncation).
-        """
-        step_key, reset_key = jax.random.split(key)
-        final_obs, next_state, reward, terminated, truncated = self.step(
-            step_key, state, action, params
-        )
-        reset_obs, reset_state = self.reset(reset_key, params)
-        done = terminated | truncated
-        state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
-        obs = jnp.where(done, reset_obs, final_obs)
-        return obs, state, reward, terminated, truncated, final_obs
-
-    def step_autoreset_batch(
-        self, keys: jax.Array, states: EnvState, actions: jax.Array, params: EnvParams
-    ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, jax.Array]:
-        """``step_autoreset`` over a batch of envs (leading axis ``N`` on every argument but
-        ``params``), with the same results as ``jax.vmap(step_autoreset)``.
-
-        Why not that vmap: it computes a reset for every env on every step and keeps it only
-        where the episode ended. Here resets are computed only on steps where some env ended
-        (``lax.cond``); envs that start together and share a horizon reset once per episode.
-        """
-        split = jax.vmap(jax.random.split)(keys)  # (N, 2, key): as step_autoreset splits
-        step_keys, reset_keys = split[:, 0], split[:, 1]
-        final_obs, next_states, reward, terminated, truncated = jax.vmap(
-            self.step, in_axes=(0, 0, 0, None)
-        )(step_keys, states, actions, params)
-        done = terminated | truncated
-
-        def reset_done(_):
-            reset_obs, reset_states = jax.vmap(self.reset, in_axes=(0, None))(reset_keys, params)
-            where = lambda r, s: jnp.where(done.reshape(-1, *[1] * (s.ndim - 1)), r, s)  # noqa: E731
-            return where(reset_obs, final_obs), jax.tree.map(where, reset_states, next_states)
-
-        obs, states = jax.lax.cond(done.any(), reset_done, lambda _: (final_obs, next_states), None)
-        return obs, states, reward, terminated, truncated, final_obs
 
     # ------------------------------------------------------------ observation
     def observe(self, state: EnvState, params: EnvParams) -> jax.Array:

@@ -1,0 +1,172 @@
+"""MORL-Baselines' evaluation protocol on MO-Gymnasium environments, for any trained policy.
+
+The protocol (``morl_baselines.common.evaluation``): equally spaced weights on the simplex
+(pymoo's Riesz s-energy directions, seed 42), a few greedy episodes per weight on the
+MO-Gymnasium environment, the mean discounted vector return per weight as that weight's point
+of the front, then the hypervolume of the front above a reference point and the expected
+utility (EUM) over the same weights. ``evaluate_front`` runs it for a ``Policy`` with all
+weights stepped together (one batched forward per step); any agent with MORL-Baselines'
+``eval(obs, w)`` can be run through ``evaluate_agent`` the same way, one weight at a time.
+
+Where MO-Gymnasium knows the environment's Pareto front (``known_front``), the metrics are
+also reported as fractions of the front's own hypervolume and EUM: the ceiling.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from gpbppo.evaluation.metrics import cardinality, expected_utility, hypervolume
+
+# the reference points the comparison uses (below every achievable discounted return)
+REFERENCE_POINTS = {
+    "deep-sea-treasure-v0": (0.0, -25.0),
+    "resource-gathering-v0": (-1.0, -1.0, -1.0),
+    "four-room-v0": (-1.0, -1.0, -1.0),
+    "minecart-v0": (-1.0, -1.0, -200.0),
+}
+
+
+@lru_cache
+def _energy_weights(num_objectives: int, count: int, seed: int) -> np.ndarray:
+    from pymoo.util.ref_dirs import get_reference_directions
+
+    return get_reference_directions("energy", num_objectives, count, seed=seed)
+
+
+def equally_spaced_weights(num_objectives: int, count: int, seed: int = 42) -> np.ndarray:
+    """``(count, K)`` weights spread evenly over the simplex, as MORL-Baselines draws them."""
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
+    return np.array(_energy_weights(num_objectives, count, seed), np.float32)
+
+
+def known_front(env_id: str, gamma: float) -> np.ndarray | None:
+    """``(P, K)`` the discounted Pareto front MO-Gymnasium gives for ``env_id``, or None."""
+    import mo_gymnasium
+
+    env = mo_gymnasium.make(env_id)
+    try:
+        front = getattr(env.unwrapped, "pareto_front", None)
+        return None if front is None else np.asarray(front(gamma=gamma), float)
+    finally:
+        env.close()
+
+
+@dataclass(frozen=True)
+class FrontEvaluation:
+    """Per-weight mean returns of a policy: ``weights``, ``returns`` and ``discounted`` are
+    ``(W, K)``; ``wall_s`` the seconds the episodes took."""
+
+    env_id: str
+    weights: np.ndarray
+    returns: np.ndarray
+    discounted: np.ndarray
+    gamma: float
+    episodes: int
+    wall_s: float
+
+    def metrics(self, reference, front: np.ndarray | None = None) -> dict:
+        """Hypervolume above ``reference``, EUM over the weights, cardinality, of the
+        discounted front; with the known ``front``, each also as a fraction of the front's."""
+        reference = np.asarray(reference, float)
+        out = {
+            "eval/hypervolume": hypervolume(self.discounted, reference),
+            "eval/eum": expected_utility(self.discounted, self.weights),
+            "eval/cardinality": cardinality(self.discounted),
+        }
+        if front is not None:
+            out["front/hypervolume"] = hypervolume(front, reference)
+            out["front/eum"] = expected_utility(front, self.weights)
+            out["eval/hypervolume_fraction"] = out["eval/hypervolume"] / out["front/hypervolume"]
+            out["eval/eum_fraction"] = out["eval/eum"] / out["front/eum"]
+        return out
+
+
+def _run_episodes(
+    act, env_id: str, weights: np.ndarray, episodes: int, gamma: float, seed: int, progress: bool
+):
+    """Mean undiscounted and discounted returns ``(W, K)`` of ``act(obs (W, D), weights (W,
+    K)) -> actions (W,)``: ``episodes`` rounds, every weight's env stepped together."""
+    from gpbppo.envs.mo_gym import HostVectorEnv, host_spec
+
+    spec = host_spec(env_id)
+    envs = HostVectorEnv(spec, len(weights))
+    total = np.zeros((len(weights), spec.num_objectives))
+    discounted = np.zeros_like(total)
+    try:
+        obs, _ = envs.reset(seed=seed)
+        for _ in tqdm(range(episodes), desc="evaluate", disable=not progress, leave=False):
+            active = np.ones(len(weights), bool)
+            scale = np.ones(len(weights))
+            while active.any():
+                obs, reward, terminated, truncated, _ = envs.step(act(obs, weights))
+                total[active] += reward[active]
+                discounted[active] += scale[active, None] * reward[active]
+                scale *= gamma
+                active &= ~(terminated | truncated)
+            # every env has reset itself at its episode's end: the next round starts fresh
+            # (ones that ended early are already some steps into a new episode; reset them all)
+            obs, _ = envs.reset()
+    finally:
+        envs.close()
+    return total / episodes, discounted / episodes
+
+
+def evaluate_front(
+    policy,
+    weights: np.ndarray,
+    episodes: int = 5,
+    gamma: float = 0.99,
+    seed: int = 0,
+    progress: bool = True,
+) -> FrontEvaluation:
+    """MORL-Baselines' protocol for a ``Policy`` on its MO-Gymnasium environment (the JAX
+    ports are evaluated on MO-Gymnasium's originals): greedy actions, ``episodes`` per
+    weight, discount ``gamma``."""
+    import time
+
+    import jax.numpy as jnp
+
+    weights = np.asarray(weights, np.float32)
+    policy.check_preference(weights)
+
+    def act(obs, w):
+        return np.asarray(jnp.argmax(policy.logits(obs, w), axis=-1))
+
+    start = time.perf_counter()
+    returns, discounted = _run_episodes(
+        act, policy.env_id, weights, episodes, gamma, seed, progress
+    )
+    return FrontEvaluation(
+        policy.env_id, weights, returns, discounted, gamma, episodes, time.perf_counter() - start
+    )
+
+
+def evaluate_agent(
+    agent,
+    env_id: str,
+    weights: np.ndarray,
+    episodes: int = 5,
+    gamma: float = 0.99,
+    seed: int = 0,
+    progress: bool = True,
+) -> FrontEvaluation:
+    """The same protocol for any agent with MORL-Baselines' ``agent.eval(obs, w) -> action``
+    (one observation at a time), e.g. MORL-Baselines' own ``Envelope``."""
+    import time
+
+    weights = np.asarray(weights, np.float32)
+
+    def act(obs, w):
+        return np.array([agent.eval(o, wi) for o, wi in zip(obs, w, strict=True)])
+
+    start = time.perf_counter()
+    returns, discounted = _run_episodes(act, env_id, weights, episodes, gamma, seed, progress)
+    return FrontEvaluation(
+        env_id, weights, returns, discounted, gamma, episodes, time.perf_counter() - start
+    )
