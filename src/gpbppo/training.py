@@ -145,13 +145,21 @@ def train(
     keep: int = 3,
     progress: bool = True,
     resume: bool = False,
+    trackers: list | None = None,
+    eval_every: int = 0,
+    eval_weights: int = 0,
+    eval_episodes: int = 5,
 ) -> Policy:
     """Train one run of GPB PPO (or standard PPO if ``config.preference`` is set).
 
     With ``out``, writes ``run.json``, ``metrics.jsonl`` and checkpoints every
     ``checkpoint_every`` chunks (and at the end). With ``resume``, continues from the newest
     checkpoint in ``out`` (its config and seed win; ``config`` may be None) and ends exactly
-    where an uninterrupted run would. Returns the trained ``Policy``.
+    where an uninterrupted run would. ``trackers`` (``tracking.make_trackers``) receive every
+    metrics row. With ``eval_every`` (updates, rounded to chunk ends) and ``eval_weights``,
+    the policy is evaluated at that many equally spaced weights (``eval_episodes`` each) and
+    ``eval/hypervolume``, ``eval/eum`` are logged (``evaluation.mo.training_metrics``).
+    Returns the trained ``Policy``.
     """
     run_dir = Path(out) if out is not None else None
     if resume:
@@ -199,6 +207,20 @@ def train(
             for row in rows:
                 row["charts/SPS"] = (done_updates - first_update) * config.batch_size / elapsed
                 recent.append(row["charts/episodic_return"])
+            if (
+                eval_every
+                and eval_weights
+                and (
+                    done_updates // eval_every > (done_updates - n) // eval_every
+                    or done_updates == total
+                )
+            ):
+                rows[-1].update(
+                    _evaluate_during_training(config, runner, seed, eval_weights, eval_episodes)
+                )
+            for tracker in trackers or ():
+                for row in rows:
+                    tracker.log(row, row["step"])
             if run_dir is not None:
                 with open(run_dir / METRICS_FILE, "a") as handle:
                     handle.writelines(json.dumps(row) + "\n" for row in rows)
@@ -208,7 +230,18 @@ def train(
             bar.set_postfix(
                 ret=f"{np.mean(recent):.2f}", sps=f"{rows[-1]['charts/SPS']:.0f}", refresh=False
             )
+    ppo.close()
     return policy_from_params(config, runner.params, run_meta(config, seed, done_updates))
+
+
+def _evaluate_during_training(
+    config: PPOConfig, runner: RunnerState, seed: int, count: int, episodes: int
+) -> dict:
+    from gpbppo.evaluation.mo import equally_spaced_weights, training_metrics
+
+    policy = policy_from_params(config, runner.params)
+    weights = equally_spaced_weights(policy.num_objectives, count)
+    return training_metrics(policy, weights, episodes, seed=seed + int(runner.update))
 
 
 def train_many(

@@ -6,6 +6,7 @@ Heavy imports (JAX, the trainer) happen inside the commands so that ``--help`` s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 from pathlib import Path
@@ -26,7 +27,15 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"resuming {run} ({config.env_id}, {config.total_steps:,} steps; the run's own "
             "config and seed are used)"
         )
-        train(config, out=run, progress=not args.quiet, resume=True)
+        with _trackers(args, run, config) as trackers:
+            train(
+                config,
+                out=run,
+                progress=not args.quiet,
+                resume=True,
+                **_eval_options(args),
+                trackers=trackers,
+            )
         print(f"done; checkpoint in {run / 'checkpoints'}")
         return 0
     if args.out is None:
@@ -50,9 +59,42 @@ def cmd_train(args: argparse.Namespace) -> int:
     kind = f"standard PPO at {format_preference(preference)}" if preference else "GPB PPO"
     print(f"training {kind} on {env_id} for {config.total_steps:,} steps -> {out}")
     start = time.perf_counter()
-    train(config, seed=args.seed, out=out, progress=not args.quiet)
+    with _trackers(args, out, config) as trackers:
+        train(
+            config,
+            seed=args.seed,
+            out=out,
+            progress=not args.quiet,
+            trackers=trackers,
+            **_eval_options(args),
+        )
     print(f"done in {time.perf_counter() - start:.0f}s; checkpoint in {out / 'checkpoints'}")
     return 0
+
+
+def _eval_options(args: argparse.Namespace) -> dict:
+    if args.eval_every < 0 or args.eval_weights < 1 or args.eval_episodes < 1:
+        raise ValueError("--eval-every must be >= 0, --eval-weights and --eval-episodes >= 1")
+    return {
+        "eval_every": args.eval_every,
+        "eval_weights": args.eval_weights,
+        "eval_episodes": args.eval_episodes,
+    }
+
+
+@contextlib.contextmanager
+def _trackers(args: argparse.Namespace, run: Path, config):
+    """The ``--track`` loggers for a run, closed (W&B run finished) however training ends."""
+    from gpbppo.tracking import make_trackers
+
+    trackers = make_trackers(
+        args.track, run, config.to_dict(), run.name, args.wandb_project, args.wandb_mode
+    )
+    try:
+        yield trackers
+    finally:
+        for tracker in trackers:
+            tracker.close()
 
 
 def _config_options(pairs: list[str] | None) -> dict:
@@ -116,10 +158,14 @@ def _print_table(rows: list[dict]) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from gpbppo.envs.registry import is_gathering
     from gpbppo.policy import load_policy
     from gpbppo.preferences import parse_preference
 
     policy = load_policy(args.run)
+    if not is_gathering(policy.env_id):
+        return _evaluate_mo(args, policy)
+    args.episodes = args.episodes or 1000
     k = policy.num_objectives
     if args.preference:
         prefs = [parse_preference(p, k) for p in args.preference]
@@ -149,6 +195,64 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"{' (greedy)' if args.greedy else ''}"
         )
         _print_table(rows)
+    return 0
+
+
+def _evaluate_mo(args: argparse.Namespace, policy) -> int:
+    """MORL-Baselines' protocol on a MO-Gymnasium environment: the front, HV and EUM."""
+    import numpy as np
+
+    from gpbppo.evaluation.mo import (
+        equally_spaced_weights,
+        evaluate_front,
+        known_front,
+        reference_point,
+    )
+    from gpbppo.preferences import parse_preference
+
+    k = policy.num_objectives
+    if args.preference:
+        weights = np.stack([parse_preference(p, k) for p in args.preference])
+    else:
+        weights = equally_spaced_weights(k, args.weights)
+    if args.ref_point is not None:
+        reference = np.array([float(v) for v in args.ref_point.split(",")])
+        if reference.shape != (k,):
+            raise ValueError(f"--ref-point needs {k} values, got {args.ref_point!r}")
+    else:
+        reference = reference_point(policy.env_id)
+    front = evaluate_front(
+        policy, weights, args.episodes or 5, args.gamma, args.seed, progress=not args.json
+    )
+    metrics = front.metrics(reference, known_front(policy.env_id, args.gamma))
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "run": str(args.run),
+                    "env_id": policy.env_id,
+                    "gamma": args.gamma,
+                    "episodes": front.episodes,
+                    "reference_point": reference.tolist(),
+                    "metrics": metrics,
+                    "weights": front.weights.tolist(),
+                    "returns": front.returns.tolist(),
+                    "discounted_returns": front.discounted.tolist(),
+                },
+                indent=2,
+            )
+        )
+        return 0
+    print(
+        f"{policy.env_id}: {len(weights)} weights x {front.episodes} greedy episodes, "
+        f"gamma {args.gamma}, reference point {format_preference(reference)}"
+    )
+    for name, value in metrics.items():
+        print(f"  {name:<28} {value:.4f}")
+    points = np.unique(front.discounted.round(4), axis=0)
+    print(f"  distinct discounted returns ({len(points)}):")
+    for point in points:
+        print("   ", " ".join(f"{v:8.3f}" for v in point))
     return 0
 
 

@@ -105,14 +105,43 @@ def build_parser() -> argparse.ArgumentParser:
         help="any other config field, e.g. --set gamma=0.99 --set mlp_features=[64,64] "
         "(repeatable; values are JSON)",
     )
+    t.add_argument(
+        "--track",
+        action="append",
+        choices=["tensorboard", "wandb"],
+        help="also log to TensorBoard (RUN/tensorboard) and/or Weights & Biases (RUN/wandb); "
+        "repeatable",
+    )
+    t.add_argument("--wandb-project", default="gpbppo", help="W&B project name")
+    t.add_argument(
+        "--wandb-mode",
+        choices=["offline", "online", "disabled"],
+        default="offline",
+        help="W&B mode: offline by default (sync later with `wandb sync`)",
+    )
+    t.add_argument(
+        "--eval-every",
+        type=int,
+        default=0,
+        metavar="UPDATES",
+        help="evaluate every this many updates and log eval/hypervolume and eval/eum (0: off)",
+    )
+    t.add_argument(
+        "--eval-weights", type=int, default=32, help="equally spaced weights per evaluation"
+    )
+    t.add_argument("--eval-episodes", type=int, default=5, help="episodes per weight")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=c.cmd_train)
 
     e = sub.add_parser(
         "evaluate",
-        help="mean ± std of return and objective rewards",
+        help="mean ± std of return and objective rewards (HV and EUM on MO-Gymnasium envs)",
         description="Evaluate a trained run at one or more preferences (default: "
-        "the thesis' selected preferences).",
+        "the thesis' selected preferences). A run on a MO-Gymnasium environment (or a JAX "
+        "port of one) is evaluated with MORL-Baselines' protocol instead: greedy episodes at "
+        "equally spaced weights on the MO-Gymnasium env, the discounted front's hypervolume "
+        "and expected utility, and their fractions of the known Pareto front's where "
+        "MO-Gymnasium gives one.",
     )
     e.add_argument("run", help="run directory or checkpoint file")
     e.add_argument(
@@ -121,7 +150,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="preference such as 0.7,0.3 (repeatable)",
     )
-    e.add_argument("--episodes", type=_positive_int, default=1000)
+    e.add_argument(
+        "--episodes",
+        type=_positive_int,
+        default=None,
+        help="episodes per preference (default 1000; 5 per weight on MO-Gymnasium envs)",
+    )
+    e.add_argument("--weights", type=_positive_int, default=100, help="MO-Gymnasium envs: weights")
+    e.add_argument("--gamma", type=float, default=0.99, help="MO-Gymnasium envs: discount")
+    e.add_argument(
+        "--ref-point",
+        default=None,
+        help="MO-Gymnasium envs: hypervolume reference point, e.g. 0,-25 (default: stated "
+        "per environment)",
+    )
     e.add_argument("--seed", type=_seed, default=0)
     e.add_argument("--greedy", action="store_true", help="take the most likely action")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")

@@ -45,10 +45,20 @@ def equally_spaced_weights(num_objectives: int, count: int, seed: int = 42) -> n
     return np.array(_energy_weights(num_objectives, count, seed), np.float32)
 
 
+# environments whose MO-Gymnasium ``pareto_front`` is an upper bound to compare against:
+# deep-sea-treasure's is exact (deterministic); minecart's is its convex coverage set.
+# resource-gathering's is left out: its three points are dominated by the safe path that takes
+# both resources (gold via (0, 1), round the enemies to the gem; discounted about [0, 0.84, 0.84] at gamma 0.99).
+CEILING_FRONTS = ("deep-sea-treasure-v0", "minecart-v0")
+
+
 def known_front(env_id: str, gamma: float) -> np.ndarray | None:
-    """``(P, K)`` the discounted Pareto front MO-Gymnasium gives for ``env_id``, or None."""
+    """``(P, K)`` the discounted Pareto front MO-Gymnasium gives for ``env_id`` where it is a
+    ceiling (``CEILING_FRONTS``), else None."""
     import mo_gymnasium
 
+    if env_id not in CEILING_FRONTS:
+        return None
     env = mo_gymnasium.make(env_id)
     try:
         front = getattr(env.unwrapped, "pareto_front", None)
@@ -170,3 +180,51 @@ def evaluate_agent(
     return FrontEvaluation(
         env_id, weights, returns, discounted, gamma, episodes, time.perf_counter() - start
     )
+
+
+def reference_point(env_id: str) -> np.ndarray:
+    """The hypervolume reference point for ``env_id``: ``REFERENCE_POINTS`` where stated, the
+    origin for the gathering grids (rewards are counts), else the reward space's lower bound
+    times the time limit (below any episode's return)."""
+    from gpbppo.envs.registry import is_gathering
+
+    if env_id in REFERENCE_POINTS:
+        return np.asarray(REFERENCE_POINTS[env_id], float)
+    if is_gathering(env_id):
+        import gpbppo.envs.registry as registry
+
+        return np.zeros(registry.make(env_id)[0].num_objectives)
+    import mo_gymnasium
+
+    env = mo_gymnasium.make(env_id)
+    try:
+        low = np.minimum(np.asarray(env.unwrapped.reward_space.low, float), 0.0)
+        steps = (env.spec.max_episode_steps if env.spec else None) or 1000
+        return low * steps - 1e-6
+    finally:
+        env.close()
+
+
+def training_metrics(policy, weights: np.ndarray, episodes: int, seed: int) -> dict:
+    """``eval/hypervolume``, ``eval/eum`` (and ``eval/cardinality``) of ``policy`` at
+    ``weights``, as logged during training: on the gathering grids the JAX evaluation's mean
+    objective rewards (the thesis' undiscounted protocol); on MO-Gymnasium environments
+    MORL-Baselines' protocol with the policy's own discount."""
+    from gpbppo.envs.registry import is_gathering
+
+    weights = np.asarray(weights, np.float32)
+    reference = reference_point(policy.env_id)
+    if is_gathering(policy.env_id):
+        import jax
+
+        from gpbppo.evaluation.rollout import evaluate
+
+        results = evaluate(policy, weights, episodes, jax.random.PRNGKey(seed))
+        points = results.objective_rewards.mean(1)
+        return {
+            "eval/hypervolume": hypervolume(points, reference),
+            "eval/eum": expected_utility(points, weights),
+            "eval/cardinality": cardinality(points),
+        }
+    front = evaluate_front(policy, weights, episodes, policy.gamma, seed, progress=False)
+    return front.metrics(reference)

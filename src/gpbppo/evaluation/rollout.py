@@ -60,14 +60,18 @@ def _episode_batch(network, env, horizon, greedy, net_params, env_params, key, i
         obs, state = env.reset(reset_key, env_params)
 
         def step(carry, step_key):
-            obs, state, total = carry
+            obs, state, total, alive = carry
             action = act(network, net_params, obs, preference, step_key, greedy)
-            obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
-            return (obs, state, total + reward), None
+            obs, state, reward, terminated, truncated = env.step(
+                step_key, state, action, env_params
+            )
+            # environments that terminate (the MO-Gymnasium ports) stop counting at the end
+            total = total + jnp.where(alive, reward, 0.0)
+            return (obs, state, total, alive & ~(terminated | truncated)), None
 
         total = jnp.zeros((env.num_objectives,), jnp.float32)
-        carry = (obs, state, total)
-        (_, _, total), _ = jax.lax.scan(step, carry, jax.random.split(key_i, horizon))
+        carry = (obs, state, total, jnp.ones((), bool))
+        (_, _, total, _), _ = jax.lax.scan(step, carry, jax.random.split(key_i, horizon))
         return total
 
     return jax.vmap(episode)(index, preferences)

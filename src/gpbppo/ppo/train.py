@@ -140,6 +140,9 @@ class PPO:
             cls = HostPPO
         return cls(config, env, env_params, make_network(config, env))
 
+    def close(self) -> None:
+        """Release the environments: nothing to do for JAX ones (``HostPPO`` closes its own)."""
+
     # ------------------------------------------------------------ optimiser
     @property
     def optimizer(self) -> optax.GradientTransformation:
