@@ -80,18 +80,22 @@ class FrontEvaluation:
     episodes: int
     wall_s: float
 
-    def metrics(self, reference, front: np.ndarray | None = None) -> dict:
-        """Hypervolume above ``reference``, EUM over the weights, cardinality, of the
-        discounted front; with the known ``front``, each also as a fraction of the front's."""
+    def metrics(
+        self, reference, front: np.ndarray | None = None, eum_weights: np.ndarray | None = None
+    ) -> dict:
+        """Hypervolume above ``reference``, EUM over ``eum_weights`` (default: the evaluated
+        weights; MORL-Baselines uses 50 equally spaced ones) and cardinality of the discounted
+        front; with the known ``front``, HV and EUM also as fractions of the front's."""
         reference = np.asarray(reference, float)
+        eum_weights = self.weights if eum_weights is None else np.asarray(eum_weights, float)
         out = {
             "eval/hypervolume": hypervolume(self.discounted, reference),
-            "eval/eum": expected_utility(self.discounted, self.weights),
+            "eval/eum": expected_utility(self.discounted, eum_weights),
             "eval/cardinality": cardinality(self.discounted),
         }
         if front is not None:
             out["front/hypervolume"] = hypervolume(front, reference)
-            out["front/eum"] = expected_utility(front, self.weights)
+            out["front/eum"] = expected_utility(front, eum_weights)
             out["eval/hypervolume_fraction"] = out["eval/hypervolume"] / out["front/hypervolume"]
             out["eval/eum_fraction"] = out["eval/eum"] / out["front/eum"]
         return out
