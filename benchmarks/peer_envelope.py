@@ -26,8 +26,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
 
@@ -132,7 +130,10 @@ def report(rows: list[dict], args, line: str) -> str:
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        frac = lambda name: f"{r[name]:.3f}" if name in r else "-"  # noqa: E731
+
+        def frac(name, r=r):
+            return f"{r[name]:.3f}" if name in r else "-"
+
         out.append(
             f"| {r['env_id']} | {r['agent']} | {r['steps']:,} | {r['train_s']:.0f} | "
             f"{r['eval/hypervolume']:.3f} | {frac('eval/hypervolume_fraction')} | "

@@ -4,15 +4,20 @@ import json
 
 import numpy as np
 import pytest
+from conftest import TINY
 
 from gpbppo.ppo import PPOConfig
 from gpbppo.tracking import make_trackers, scalars
 from gpbppo.training import train
-from conftest import TINY
 
 
 def test_scalars_split_vectors_and_skip_counters():
-    row = {"update": 3, "step": 96, "charts/episodic_return": 1.5, "charts/objective_rewards": [1, 2]}
+    row = {
+        "update": 3,
+        "step": 96,
+        "charts/episodic_return": 1.5,
+        "charts/objective_rewards": [1, 2],
+    }
     assert scalars(row) == {
         "charts/episodic_return": 1.5,
         "charts/objective_rewards/0": 1.0,

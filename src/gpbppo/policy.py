@@ -86,6 +86,19 @@ class Policy:
             return jnp.argmax(logits, axis=-1)
         return jax.random.categorical(key, logits)
 
+    def require_gathering(self, what: str) -> Policy:
+        """``self`` if it was trained on a gathering grid (SPEC §1), which ``what`` needs
+        (the thesis' protocols, play, demonstrations, the explorer); else ``ValueError``."""
+        from gpbppo.envs.registry import is_gathering
+
+        if not is_gathering(self.env_id):
+            raise ValueError(
+                f"{what} needs a policy trained on a gathering environment (gather-2obj, "
+                f"gather-3obj); this one was trained on {self.env_id}: evaluate it with "
+                "`gpbppo evaluate RUN` (MORL-Baselines' protocol)"
+            )
+        return self
+
     @property
     def gamma(self) -> float:
         """The discount the policy was trained with (MORL-Baselines' ``agent.gamma``)."""

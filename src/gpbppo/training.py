@@ -156,7 +156,7 @@ def train(
     ``checkpoint_every`` chunks (and at the end). With ``resume``, continues from the newest
     checkpoint in ``out`` (its config and seed win; ``config`` may be None) and ends exactly
     where an uninterrupted run would. ``trackers`` (``tracking.make_trackers``) receive every
-    metrics row. With ``eval_every`` (updates, rounded to chunk ends) and ``eval_weights``,
+    metrics row. With ``eval_every`` (updates; chunks are made no longer) and ``eval_weights``,
     the policy is evaluated at that many equally spaced weights (``eval_episodes`` each) and
     ``eval/hypervolume``, ``eval/eum`` are logged (``evaluation.mo.training_metrics``).
     Returns the trained ``Policy``.
@@ -181,7 +181,8 @@ def train(
             (run_dir / METRICS_FILE).write_text("")
             save_run_checkpoint(run_dir, config, seed, runner, keep)  # resumable from the start
     total = config.num_updates
-    chunk = chunk_length(total, chunk_updates)
+    # evaluations fall on chunk ends: chunks no longer than the evaluation period
+    chunk = chunk_length(total, min(chunk_updates, eval_every or chunk_updates))
     recent: deque[float] = deque(maxlen=20)
     done_updates = first_update = int(runner.update)
     chunks, start = 0, time.perf_counter()

@@ -14,10 +14,10 @@ def cmd_record(args: argparse.Namespace) -> int:
     import jax
 
     from gpbppo.alignment.demos import record_demonstrations, save_demonstrations
-    from gpbppo.policy import load_policy
+    from gpbppo.cli.commands import gathering_policy
     from gpbppo.preferences import parse_preference
 
-    policy = load_policy(args.run)
+    policy = gathering_policy(args.run, "gpbppo record")
     w = parse_preference(args.preference, policy.num_objectives)
     demos = record_demonstrations(
         policy, w, args.episodes, jax.random.PRNGKey(args.seed), greedy=args.greedy
@@ -33,9 +33,9 @@ def cmd_record(args: argparse.Namespace) -> int:
 def cmd_infer(args: argparse.Namespace) -> int:
     from gpbppo.alignment.demos import load_demonstrations
     from gpbppo.alignment.infer import infer_preference, preference_error
-    from gpbppo.policy import load_policy
+    from gpbppo.cli.commands import gathering_policy
 
-    policy = load_policy(args.run)
+    policy = gathering_policy(args.run, "gpbppo infer")
     demos = load_demonstrations(args.demos)
     coarse = args.coarse_step
     coarse = "auto" if coarse == "auto" else None if coarse == "none" else float(coarse)
@@ -68,9 +68,9 @@ def cmd_align(args: argparse.Namespace) -> int:
     import jax
 
     from gpbppo.alignment.align import RULES, Front, align, describe_alignment, load_experts
-    from gpbppo.policy import load_policy
+    from gpbppo.cli.commands import gathering_policy
 
-    policy = load_policy(args.run)
+    policy = gathering_policy(args.run, "gpbppo align")
     experts = load_experts(args.experts, policy)
     for e in experts:
         if e.inferred is not None:

@@ -258,10 +258,9 @@ def _evaluate_mo(args: argparse.Namespace, policy) -> int:
 
 def cmd_play(args: argparse.Namespace) -> int:
     from gpbppo.play import play_episode, save_gif
-    from gpbppo.policy import load_policy
     from gpbppo.preferences import parse_preference
 
-    policy = load_policy(args.run)
+    policy = gathering_policy(args.run, "gpbppo play")
     preference = parse_preference(args.preference, policy.num_objectives)
     episode = play_episode(policy, preference, seed=args.seed, greedy=args.greedy)
     if not args.quiet:
@@ -314,22 +313,29 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
 
 def _baselines(runs: list[str] | None) -> dict | None:
-    from gpbppo.policy import load_policy
-
     if not runs:
         return None
     out = {}
     for run in runs:
-        policy = load_policy(run)
+        policy = gathering_policy(run, "--ppo")
         if policy.config.preference is None:
             raise ValueError(f"--ppo {run} is a GPB PPO run; standard PPO runs have --preference")
         out[tuple(policy.config.preference)] = policy
     return out
 
 
+def gathering_policy(path, command: str):
+    """``load_policy(path)`` for a command that needs a gathering environment."""
+    from gpbppo.policy import load_policy
+
+    return load_policy(path).require_gathering(command)
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     from gpbppo.experiments import protocols
-    from gpbppo.policy import load_policy
+
+    def load_policy(path):
+        return gathering_policy(path, f"gpbppo eval {args.protocol}")
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

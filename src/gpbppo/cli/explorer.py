@@ -15,9 +15,9 @@ def cmd_explore(args: argparse.Namespace) -> int:
             f"the explorer needs FastAPI and uvicorn ({err.name} is missing): "
             'pip install "gpbppo[explorer]"'
         ) from err
-    from gpbppo.policy import load_policy
+    from gpbppo.cli.commands import gathering_policy
 
-    policy = load_policy(args.run)
+    policy = gathering_policy(args.run, "gpbppo explore")
     if args.front is None:
         print("no --front results given: measuring a quick front first")
     app = create_app(policy, str(args.run), args.front)

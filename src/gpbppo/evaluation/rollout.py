@@ -96,6 +96,11 @@ def evaluate(
     do not depend on ``batch_size``. ``first_index``: the index of ``preferences[0]`` in a
     larger sweep split into blocks, so that a block's episodes are that sweep's episodes.
     """
+    if policy.env_params is None:
+        raise ValueError(
+            f"evaluate runs JAX environments; {policy.env_id} is stepped on the host: use "
+            "gpbppo.evaluation.mo.evaluate_front (MORL-Baselines' protocol)"
+        )
     prefs = np.atleast_2d(np.asarray(preferences, np.float32))
     for w in prefs:
         validate_preference(w, policy.num_objectives)

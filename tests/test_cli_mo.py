@@ -1,0 +1,86 @@
+"""The command line on MO-Gymnasium environments: train (JAX port or host), evaluate with
+MORL-Baselines' protocol, config fields from --set, trackers, and refusals with one line."""
+
+import json
+
+import pytest
+
+pytest.importorskip("mo_gymnasium")
+
+from gpbppo.cli import main  # noqa: E402
+from gpbppo.policy import load_policy  # noqa: E402
+
+SMALL = ["--set", "num_steps=16", "--set", "mlp_features=[16]", "--set", "head_features=16"]
+
+
+@pytest.fixture(scope="module")
+def host_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mo") / "dst-host"
+    args = ["train", "--env", "deep-sea-treasure-v0", "--rollout", "host", "--steps", "2048"]
+    assert main([*args, *SMALL, "--num-envs", "4", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_train_on_the_host_with_set_fields(host_run):
+    policy = load_policy(host_run)
+    assert policy.config.rollout == "host" and policy.env_params is None
+    assert policy.config.mlp_features == (16,) and policy.config.num_steps == 16
+    assert policy.meta["update"] == 2048 // (4 * 16)
+
+
+def test_evaluate_runs_the_morl_baselines_protocol(host_run, capsys):
+    assert main(["evaluate", str(host_run), "--weights", "8", "--episodes", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["reference_point"] == [0.0, -25.0] and report["gamma"] == 0.99
+    assert len(report["weights"]) == 8 and len(report["discounted_returns"]) == 8
+    metrics = report["metrics"]
+    assert {"eval/hypervolume", "eval/eum", "eval/hypervolume_fraction"} <= set(metrics)
+    assert 0 <= metrics["eval/hypervolume_fraction"] <= 1 + 1e-9
+    assert main(["evaluate", str(host_run), "--weights", "4", "--ref-point", "0,-50"]) == 0
+    out = capsys.readouterr().out
+    assert "reference point [0,-50]" in out and "eval/eum" in out
+
+
+def test_train_logs_tensorboard_and_in_training_evaluation(tmp_path):
+    pytest.importorskip("tensorboardX")
+    out = tmp_path / "rg"
+    args = ["train", "--env", "resource-gathering-v0", "--steps", "2048", "--num-envs", "4"]
+    track = ["--track", "tensorboard", "--eval-every", "16", "--eval-weights", "3"]
+    assert main([*args, *SMALL, *track, "--eval-episodes", "1", "--out", str(out), "--quiet"]) == 0
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["update"] for r in rows if "eval/hypervolume" in r] == [16, 32]
+    assert list((out / "tensorboard").glob("events.out.tfevents.*"))
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train", "--env", "four-room-v0", "--rollout", "jax", "--out", "x"], "no JAX version"),
+        (["train", "--env", "gather-2obj", "--rollout", "host", "--out", "x"], "JAX only"),
+        (["train", "--set", "colour=red", "--out", "x"], "--set takes FIELD=VALUE"),
+        (["train", "--set", "gamma=high", "--out", "x"], "not a JSON value"),
+        (["train", "--set", "mlp_features=[0]", "--out", "x"], "mlp_features must be positive"),
+        (["train", "--env", "mo-mountaincarcontinuous-v0", "--out", "x"], "Discrete"),
+    ],
+)
+def test_bad_mo_input_is_one_line_and_exit_2(args, message, capsys):
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["play", "RUN", "--preference", "0.5,0.5"],
+        ["eval", "compare", "RUN", "--out", "OUT"],
+        ["record", "RUN", "--preference", "0.5,0.5", "--out", "OUT/d.npz"],
+        ["explore", "RUN"],
+    ],
+)
+def test_gathering_only_commands_refuse_other_envs(host_run, tmp_path, command, capsys):
+    args = [str(host_run) if a == "RUN" else a.replace("OUT", str(tmp_path)) for a in command]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "needs a policy trained on a gathering environment" in err
+    assert "deep-sea-treasure-v0" in err and len(err.strip().splitlines()) == 1
