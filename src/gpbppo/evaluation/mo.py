@@ -103,11 +103,14 @@ class FrontEvaluation:
 
 def _run_episodes(
     act, env_id: str, weights: np.ndarray, episodes: int, gamma: float, seed: int, progress: bool
-):
+) -> FrontEvaluation:
     """Mean undiscounted and discounted returns ``(W, K)`` of ``act(obs (W, D), weights (W,
     K)) -> actions (W,)``: ``episodes`` rounds, every weight's env stepped together."""
+    import time
+
     from gpbppo.envs.mo_gym import HostVectorEnv, host_spec
 
+    start = time.perf_counter()
     spec = host_spec(env_id)
     envs = HostVectorEnv(spec, len(weights))
     total = np.zeros((len(weights), spec.num_objectives))
@@ -123,12 +126,19 @@ def _run_episodes(
                 discounted[active] += scale[active, None] * reward[active]
                 scale *= gamma
                 active &= ~(terminated | truncated)
-            # every env has reset itself at its episode's end: the next round starts fresh
-            # (ones that ended early are already some steps into a new episode; reset them all)
+            # envs that ended early are some steps into a new episode: restart them all
             obs, _ = envs.reset()
     finally:
         envs.close()
-    return total / episodes, discounted / episodes
+    return FrontEvaluation(
+        env_id,
+        weights,
+        total / episodes,
+        discounted / episodes,
+        gamma,
+        episodes,
+        time.perf_counter() - start,
+    )
 
 
 def evaluate_front(
@@ -142,8 +152,6 @@ def evaluate_front(
     """MORL-Baselines' protocol for a ``Policy`` on its MO-Gymnasium environment (the JAX
     ports are evaluated on MO-Gymnasium's originals): greedy actions, ``episodes`` per
     weight, discount ``gamma``."""
-    import time
-
     import jax.numpy as jnp
 
     weights = np.asarray(weights, np.float32)
@@ -152,13 +160,7 @@ def evaluate_front(
     def act(obs, w):
         return np.asarray(jnp.argmax(policy.logits(obs, w), axis=-1))
 
-    start = time.perf_counter()
-    returns, discounted = _run_episodes(
-        act, policy.env_id, weights, episodes, gamma, seed, progress
-    )
-    return FrontEvaluation(
-        policy.env_id, weights, returns, discounted, gamma, episodes, time.perf_counter() - start
-    )
+    return _run_episodes(act, policy.env_id, weights, episodes, gamma, seed, progress)
 
 
 def evaluate_agent(
@@ -172,18 +174,12 @@ def evaluate_agent(
 ) -> FrontEvaluation:
     """The same protocol for any agent with MORL-Baselines' ``agent.eval(obs, w) -> action``
     (one observation at a time), e.g. MORL-Baselines' own ``Envelope``."""
-    import time
-
-    weights = np.asarray(weights, np.float32)
 
     def act(obs, w):
         return np.array([agent.eval(o, wi) for o, wi in zip(obs, w, strict=True)])
 
-    start = time.perf_counter()
-    returns, discounted = _run_episodes(act, env_id, weights, episodes, gamma, seed, progress)
-    return FrontEvaluation(
-        env_id, weights, returns, discounted, gamma, episodes, time.perf_counter() - start
-    )
+    weights = np.asarray(weights, np.float32)
+    return _run_episodes(act, env_id, weights, episodes, gamma, seed, progress)
 
 
 def reference_point(env_id: str) -> np.ndarray:
