@@ -117,10 +117,15 @@ def test_host_path_on_mo_gymnasium_equals_the_jax_port_update_for_update():
     np.testing.assert_array_equal(a.preference, b.preference)
 
 
-def test_host_runs_train_one_at_a_time():
-    ppo = PPO.create(PPOConfig(env_id="four-room-v0", **SMALL_MLP))
+def test_host_runs_train_one_at_a_time_and_outside_one_compiled_function():
+    from gpbppo.ppo.train import make_train
+
+    config = PPOConfig(env_id="four-room-v0", **SMALL_MLP)
+    ppo = PPO.create(config)
     with pytest.raises(ValueError, match="one at a time"):
         ppo.run_many(ppo.init_many([jax.random.PRNGKey(0)]), 1)
+    with pytest.raises(ValueError, match="stepped on the host"):
+        make_train(config)
 
 
 def test_host_run_checkpoints_reload_and_resume(tmp_path):

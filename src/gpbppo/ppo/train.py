@@ -455,6 +455,11 @@ class PPO:
 def make_train(config: PPOConfig):
     """``train(key) -> (RunnerState, metrics)``: the whole training run as one pure function."""
     ppo = PPO.create(config)
+    if ppo.env_params is None:
+        raise ValueError(
+            f"{config.env_id} is stepped on the host, which cannot be part of one compiled "
+            "function: train it with gpbppo.training.train"
+        )
 
     def train(key: jax.Array) -> tuple[RunnerState, dict]:
         return jax.lax.scan(ppo.update, ppo.init(key), None, config.num_updates)
