@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -124,20 +123,19 @@ def main() -> None:
             continue
         config = PPOConfig(env_id=env_id, **overrides)
         run = Path(args.runs) / env_id
-        start = time.perf_counter()
         try:
-            policy = load_policy(run)
-            finished = policy.meta["update"] == config.num_updates
+            done = load_policy(run).meta["update"]
         except ValueError:
-            finished = False
-        if not finished:
             train(config, seed=args.seed, out=run)
-            policy = load_policy(run)
-        train_s = (
-            time.perf_counter() - start
-            if not finished
-            else results.get(env_id, {}).get("train_s", float("nan"))
-        )
+        else:
+            if done < config.num_updates:
+                train(None, out=run, resume=True)
+        policy = load_policy(run)
+        if policy.config != config:
+            raise SystemExit(f"{run} was trained with another config; move it away to retrain")
+        # the training time from the run's own metrics (steps / its last steps-per-second)
+        last = json.loads((run / "metrics.jsonl").read_text().splitlines()[-1])
+        train_s = last["step"] / last["charts/SPS"]
         r = evaluate(env_id, policy, gamma)
         r.update(
             steps=config.total_steps,
