@@ -59,6 +59,10 @@ def test_train_logs_tensorboard_and_in_training_evaluation(tmp_path):
         (["train", "--env", "gather-2obj", "--rollout", "host", "--out", "x"], "JAX only"),
         (["train", "--set", "colour=red", "--out", "x"], "--set takes FIELD=VALUE"),
         (["train", "--set", "gamma=high", "--out", "x"], "not a JSON value"),
+        (
+            ["train", "--set", "num_envs=32", "--out", "x"],
+            "--set num_envs: give it with --num-envs",
+        ),
         (["train", "--set", "mlp_features=[0]", "--out", "x"], "mlp_features must be positive"),
         (["train", "--env", "mo-mountaincarcontinuous-v0", "--out", "x"], "Discrete"),
     ],

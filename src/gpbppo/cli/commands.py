@@ -45,16 +45,20 @@ def cmd_train(args: argparse.Namespace) -> int:
     preference = None
     if args.preference is not None:
         preference = tuple(float(v) for v in parse_preference(args.preference, env.num_objectives))
-    config = PPOConfig(
-        env_id=env_id,
-        total_steps=args.steps,
-        sampling=args.sampling,
-        preference=preference,
-        num_envs=args.num_envs,
-        learning_rate=args.lr,
-        rollout=args.rollout,
-        **_config_options(args.set),
-    ).validate(env.num_objectives)
+    flagged = {
+        "env_id": ("--env", env_id),
+        "total_steps": ("--steps", args.steps),
+        "sampling": ("--sampling", args.sampling),
+        "preference": ("--preference", preference),
+        "num_envs": ("--num-envs", args.num_envs),
+        "learning_rate": ("--lr", args.lr),
+        "rollout": ("--rollout", args.rollout),
+    }
+    options = _config_options(args.set)
+    for name in options.keys() & flagged.keys():
+        raise ValueError(f"--set {name}: give it with {flagged[name][0]}")
+    fields = {name: value for name, (_, value) in flagged.items()}
+    config = PPOConfig(**fields, **options).validate(env.num_objectives)
     out = Path(args.out)
     kind = f"standard PPO at {format_preference(preference)}" if preference else "GPB PPO"
     print(f"training {kind} on {env_id} for {config.total_steps:,} steps -> {out}")
