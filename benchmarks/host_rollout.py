@@ -36,7 +36,9 @@ def throughput(env_id: str, rollout: str, updates: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", nargs="+", default=["deep-sea-treasure-v0", "resource-gathering-v0"])
+    parser.add_argument(
+        "--env", nargs="+", default=["deep-sea-treasure-v0", "resource-gathering-v0"]
+    )
     parser.add_argument("--host-only", nargs="*", default=["four-room-v0", "minecart-v0"])
     parser.add_argument("--updates", type=int, default=40)
     args = parser.parse_args()

@@ -34,8 +34,17 @@ RUNS = {
     "deep-sea-treasure-v0": (dict(total_steps=200_000, learning_rate=1e-3, gamma=0.99), 0.99),
     "resource-gathering-v0": (dict(total_steps=500_000, learning_rate=1e-3, gamma=0.99), 0.99),
     "four-room-v0": (dict(total_steps=1_000_000, learning_rate=1e-3, gamma=0.99), 0.99),
+    # Minecart: with Dirichlet(1) preferences (and with the 0.1 grid at lr 3e-4) every
+    # preference collapsed to driving straight back to base (fuel only); the 0.1 grid (which
+    # includes zero fuel weight), a strong entropy bonus and lr 1e-4 learn to mine
     "minecart-v0": (
-        dict(total_steps=3_000_000, learning_rate=3e-4, gamma=0.98, ent_coef=0.05),
+        dict(
+            total_steps=5_000_000,
+            learning_rate=1e-4,
+            gamma=0.98,
+            ent_coef=0.1,
+            sampling="0.1",
+        ),
         0.98,
     ),
 }
@@ -80,9 +89,10 @@ def report(results: dict) -> str:
         f"Protocol (MORL-Baselines'): greedy episodes at {FRONT_WEIGHTS} equally spaced "
         f"weights, {EPISODES} each, on MO-Gymnasium's environment; front = mean discounted "
         f"return per weight; HV above the reference point; EUM over {EUM_WEIGHTS} equally "
-        "spaced weights. `/ front`: fraction of the known Pareto front's value where "
-        "MO-Gymnasium's front is a ceiling (Deep Sea Treasure exact, Minecart its convex "
-        "coverage set). Random: a uniformly random policy under the same protocol.",
+        "spaced weights. `/ front`: fraction of the true Pareto front's value (Deep Sea "
+        "Treasure, whose front MO-Gymnasium gives exactly; its fronts of Resource Gathering "
+        "and Minecart are no ceilings, see docs/mo-gymnasium.md). Random: a uniformly random "
+        "policy under the same protocol.",
         "",
         "| environment | rollout | steps | train s | gamma | ref. point | HV | HV / front |"
         " EUM | EUM / front | random HV | random EUM |",

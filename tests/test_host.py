@@ -223,3 +223,22 @@ def test_reference_points_and_known_fronts():
     assert known_front("resource-gathering-v0", 0.99) is None  # not a ceiling there
     w = equally_spaced_weights(3, 10)
     assert w.shape == (10, 3) and np.allclose(w.sum(1), 1) and (w >= 0).all()
+    with pytest.raises(ValueError, match="at least|>= the number of objectives"):
+        equally_spaced_weights(3, 2)
+
+
+def test_evaluation_is_reproducible_on_envs_that_use_numpys_global_generator():
+    """Minecart draws its mines' ore from NumPy's global generator: seeded per evaluation,
+    and the caller's generator state is left as it was."""
+    from gpbppo.policy import policy_from_params
+
+    config = PPOConfig(env_id="minecart-v0", **SMALL_MLP)
+    policy = policy_from_params(config, PPO.create(config).init(jax.random.PRNGKey(0)).params)
+    weights = np.array([[0.5, 0.5, 0.0], [0.0, 0.5, 0.5]], np.float32)
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
+    a = evaluate_front(policy, weights, episodes=1, gamma=0.98, seed=5, progress=False)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)
+    np.random.random(10)  # the caller's draws do not change the evaluation
+    b = evaluate_front(policy, weights, episodes=1, gamma=0.98, seed=5, progress=False)
+    np.testing.assert_array_equal(a.discounted, b.discounted)

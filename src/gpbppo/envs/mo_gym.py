@@ -95,7 +95,8 @@ def _vector_base():
 class HostVectorEnv(_vector_base()):
     """``num_envs`` copies of a MO-Gymnasium env stepped in turn, reset on the same step.
 
-    ``reset(seed=s)`` seeds copy ``i`` with ``s + i``. ``step(actions (N,))`` returns ``(obs
+    ``reset(seed=s)`` seeds copy ``i`` with ``s + i`` (and NumPy's global generator with ``s``,
+    which some MO-Gymnasium environments draw from). ``step(actions (N,))`` returns ``(obs
     (N, D) float32, rewards (N, K) float32, terminated (N,), truncated (N,), info)`` with
     ``info["final_obs"] (N, D)``: the observation each transition reached (equal to ``obs``
     where the episode goes on).
@@ -106,6 +107,9 @@ class HostVectorEnv(_vector_base()):
         self.spec_ = spec
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            # some environments (minecart's mines and ore draws) use NumPy's global generator
+            np.random.seed(seed)
         obs, info = super().reset(seed=seed, options=options)
         return np.asarray(obs, np.float32), info
 

@@ -40,16 +40,20 @@ def _energy_weights(num_objectives: int, count: int, seed: int) -> np.ndarray:
 
 def equally_spaced_weights(num_objectives: int, count: int, seed: int = 42) -> np.ndarray:
     """``(count, K)`` weights spread evenly over the simplex, as MORL-Baselines draws them."""
-    if count < 1:
-        raise ValueError(f"count must be >= 1, got {count}")
+    if count < num_objectives:  # pymoo's energy method needs at least K points
+        raise ValueError(
+            f"count must be >= the number of objectives ({num_objectives}), got {count}"
+        )
     return np.array(_energy_weights(num_objectives, count, seed), np.float32)
 
 
-# environments whose MO-Gymnasium ``pareto_front`` is an upper bound to compare against:
-# deep-sea-treasure's is exact (deterministic); minecart's is its convex coverage set.
-# resource-gathering's is left out: its three points are dominated by the safe path that takes
-# both resources (gold via (0, 1), round the enemies to the gem; discounted about [0, 0.84, 0.84] at gamma 0.99).
-CEILING_FRONTS = ("deep-sea-treasure-v0", "minecart-v0")
+# environments whose MO-Gymnasium ``pareto_front`` is an upper bound to compare against: only
+# deep-sea-treasure's (exact: deterministic). Not resource-gathering's: its three points are
+# dominated by the safe path that takes both resources (gold via (0, 1), round the enemies to
+# the gem; discounted about [0, 0.84, 0.84] at gamma 0.99). Not minecart's: MO-Gymnasium calls
+# it approximate, and a trained policy exceeds it (at w = [0, 1, 0], 1.04 discounted ore 2
+# against its best 0.92).
+CEILING_FRONTS = ("deep-sea-treasure-v0",)
 
 
 def known_front(env_id: str, gamma: float) -> np.ndarray | None:
@@ -111,6 +115,10 @@ def _run_episodes(
     from gpbppo.envs.mo_gym import HostVectorEnv, host_spec
 
     start = time.perf_counter()
+    # some environments (minecart) draw from NumPy's global generator, also when built:
+    # seeded here, and the caller's state restored at the end
+    global_state = np.random.get_state()
+    np.random.seed(seed)
     spec = host_spec(env_id)
     envs = HostVectorEnv(spec, len(weights))
     total = np.zeros((len(weights), spec.num_objectives))
@@ -130,6 +138,7 @@ def _run_episodes(
             obs, _ = envs.reset()
     finally:
         envs.close()
+        np.random.set_state(global_state)
     return FrontEvaluation(
         env_id,
         weights,

@@ -48,8 +48,9 @@ class HostPPO(PPO):
     def _start(self, runner: RunnerState) -> RunnerState:
         """Create and reset the envs (seeded from the runner's key); the running episodes'
         sums restart with them."""
-        envs = HostVectorEnv(self.env, self.config.num_envs)
         seed = int(jax.random.randint(jax.random.fold_in(runner.key, 1), (), 0, 2**31 - 1))
+        np.random.seed(seed)  # some environments (minecart) are built from NumPy's global one
+        envs = HostVectorEnv(self.env, self.config.num_envs)
         obs, _ = envs.reset(seed=seed)
         self._live["envs"] = envs
         return runner.replace(
