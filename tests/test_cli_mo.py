@@ -88,3 +88,12 @@ def test_gathering_only_commands_refuse_other_envs(host_run, tmp_path, command, 
     err = capsys.readouterr().err
     assert "needs a policy trained on a gathering environment" in err
     assert "deep-sea-treasure-v0" in err and len(err.strip().splitlines()) == 1
+
+
+def test_without_mo_gymnasium_the_error_names_the_extra(monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "gpbppo.envs.mo_gym", None)  # as if not installed
+    assert main(["train", "--env", "four-room-v0", "--out", "x"]) == 2
+    err = capsys.readouterr().err
+    assert "MO-Gymnasium is not installed: pip install 'gpbppo[gym]'" in err

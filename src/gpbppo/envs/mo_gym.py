@@ -21,7 +21,7 @@ def _gymnasium():
     try:
         import gymnasium
         import mo_gymnasium
-    except ImportError as err:  # pragma: no cover - the dev and gym extras install both
+    except ImportError as err:
         raise ImportError(
             "MO-Gymnasium environments need the gym extra: pip install 'gpbppo[gym]'"
         ) from err
@@ -87,6 +87,7 @@ def host_spec(env_id: str) -> HostEnvSpec:
 
 
 def _vector_base():
+    _gymnasium()  # the message naming the extra, if MO-Gymnasium is missing
     from mo_gymnasium.wrappers.vector import MOSyncVectorEnv
 
     return MOSyncVectorEnv

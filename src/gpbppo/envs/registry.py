@@ -145,8 +145,13 @@ def make_env(env_id: str, rollout: str = "auto"):
             f"{env_id} has no JAX version (JAX environments: "
             f"{', '.join(registered_ids() + list(PORTS))}); use rollout 'host' or 'auto'"
         )
-    from gpbppo.envs.mo_gym import host_spec
-
+    try:
+        from gpbppo.envs.mo_gym import host_spec
+    except ImportError:
+        raise ValueError(
+            f"{env_id!r} is not a JAX environment ({', '.join(registered_ids() + list(PORTS))})"
+            " and MO-Gymnasium is not installed: pip install 'gpbppo[gym]' for its ids"
+        ) from None
     try:
         return host_spec(env_id), None
     except ValueError as err:
