@@ -186,52 +186,54 @@ def train(
     recent: deque[float] = deque(maxlen=20)
     done_updates = first_update = int(runner.update)
     chunks, start = 0, time.perf_counter()
-    with tqdm(
-        total=total * config.batch_size,
-        initial=done_updates * config.batch_size,
-        unit="step",
-        unit_scale=True,
-        disable=not progress,
-        desc="train",
-        dynamic_ncols=True,
-    ) as bar:
-        while done_updates < total:
-            # chunk boundaries are multiples of `chunk` from update 0, so a resumed run
-            # compiles and runs exactly the same programs as an uninterrupted one
-            n = min(chunk - done_updates % chunk, total - done_updates)
-            runner, metrics = ppo.run(runner, n)
-            rows = _metric_rows(metrics, done_updates, config.batch_size)
-            _check_finite(runner, rows)
-            done_updates += n
-            chunks += 1
-            elapsed = time.perf_counter() - start
-            for row in rows:
-                row["charts/SPS"] = (done_updates - first_update) * config.batch_size / elapsed
-                recent.append(row["charts/episodic_return"])
-            if (
-                eval_every
-                and eval_weights
-                and (
-                    done_updates // eval_every > (done_updates - n) // eval_every
-                    or done_updates == total
-                )
-            ):
-                rows[-1].update(
-                    _evaluate_during_training(config, runner, seed, eval_weights, eval_episodes)
-                )
-            for tracker in trackers or ():
+    try:
+        with tqdm(
+            total=total * config.batch_size,
+            initial=done_updates * config.batch_size,
+            unit="step",
+            unit_scale=True,
+            disable=not progress,
+            desc="train",
+            dynamic_ncols=True,
+        ) as bar:
+            while done_updates < total:
+                # chunk boundaries are multiples of `chunk` from update 0, so a resumed run
+                # compiles and runs exactly the same programs as an uninterrupted one
+                n = min(chunk - done_updates % chunk, total - done_updates)
+                runner, metrics = ppo.run(runner, n)
+                rows = _metric_rows(metrics, done_updates, config.batch_size)
+                _check_finite(runner, rows)
+                done_updates += n
+                chunks += 1
+                elapsed = time.perf_counter() - start
                 for row in rows:
-                    tracker.log(row, row["step"])
-            if run_dir is not None:
-                with open(run_dir / METRICS_FILE, "a") as handle:
-                    handle.writelines(json.dumps(row) + "\n" for row in rows)
-                if chunks % checkpoint_every == 0 or done_updates == total:
-                    save_run_checkpoint(run_dir, config, seed, runner, keep)
-            bar.update(n * config.batch_size)
-            bar.set_postfix(
-                ret=f"{np.mean(recent):.2f}", sps=f"{rows[-1]['charts/SPS']:.0f}", refresh=False
-            )
-    ppo.close()
+                    row["charts/SPS"] = (done_updates - first_update) * config.batch_size / elapsed
+                    recent.append(row["charts/episodic_return"])
+                if (
+                    eval_every
+                    and eval_weights
+                    and (
+                        done_updates // eval_every > (done_updates - n) // eval_every
+                        or done_updates == total
+                    )
+                ):
+                    rows[-1].update(
+                        _evaluate_during_training(config, runner, seed, eval_weights, eval_episodes)
+                    )
+                for tracker in trackers or ():
+                    for row in rows:
+                        tracker.log(row, row["step"])
+                if run_dir is not None:
+                    with open(run_dir / METRICS_FILE, "a") as handle:
+                        handle.writelines(json.dumps(row) + "\n" for row in rows)
+                    if chunks % checkpoint_every == 0 or done_updates == total:
+                        save_run_checkpoint(run_dir, config, seed, runner, keep)
+                bar.update(n * config.batch_size)
+                bar.set_postfix(
+                    ret=f"{np.mean(recent):.2f}", sps=f"{rows[-1]['charts/SPS']:.0f}", refresh=False
+                )
+    finally:
+        ppo.close()  # the host path's environments
     return policy_from_params(config, runner.params, run_meta(config, seed, done_updates))
 
 

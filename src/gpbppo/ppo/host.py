@@ -62,8 +62,10 @@ class HostPPO(PPO):
     # ----------------------------------------------------------- compiled
     @cached_property
     def _act(self):
-        """``(runner, previous step or None) -> (runner, transition or None, action, ...)``:
-        records the previous host step, then samples the next actions, in one call."""
+        """``act(runner, acted, stepped, pref_key) -> (runner, transition, acted', pref_key')``
+        in one compiled call: ``record`` the previous host step (``acted = policy_step``
+        outputs, ``stepped`` the envs' results; both None before the first step, then no
+        transition), then ``policy_step`` for the next actions."""
 
         def act(runner: RunnerState, acted, stepped, pref_key):
             transition = None
