@@ -195,14 +195,12 @@ def reference_point(env_id: str) -> np.ndarray:
     """The hypervolume reference point for ``env_id``: ``REFERENCE_POINTS`` where stated, the
     origin for the gathering grids (rewards are counts), else the reward space's lower bound
     times the time limit (below any episode's return)."""
-    from gpbppo.envs.registry import is_gathering
+    from gpbppo.envs.registry import is_gathering, make
 
     if env_id in REFERENCE_POINTS:
         return np.asarray(REFERENCE_POINTS[env_id], float)
     if is_gathering(env_id):
-        import gpbppo.envs.registry as registry
-
-        return np.zeros(registry.make(env_id)[0].num_objectives)
+        return np.zeros(make(env_id)[0].num_objectives)
     import mo_gymnasium
 
     env = mo_gymnasium.make(env_id)
@@ -224,16 +222,18 @@ def training_metrics(policy, weights: np.ndarray, episodes: int, seed: int) -> d
     weights = np.asarray(weights, np.float32)
     reference = reference_point(policy.env_id)
     if is_gathering(policy.env_id):
+        import time
+
         import jax
 
         from gpbppo.evaluation.rollout import evaluate
 
+        start = time.perf_counter()
         results = evaluate(policy, weights, episodes, jax.random.PRNGKey(seed))
-        points = results.objective_rewards.mean(1)
-        return {
-            "eval/hypervolume": hypervolume(points, reference),
-            "eval/eum": expected_utility(points, weights),
-            "eval/cardinality": cardinality(points),
-        }
+        points = results.objective_rewards.mean(1)  # undiscounted: the front is gamma 1
+        front = FrontEvaluation(
+            policy.env_id, weights, points, points, 1.0, episodes, time.perf_counter() - start
+        )
+        return front.metrics(reference)
     front = evaluate_front(policy, weights, episodes, policy.gamma, seed, progress=False)
     return front.metrics(reference)
