@@ -13,14 +13,16 @@ def name(p):
 P2 = [(1.0, 0.0), (0.7, 0.3), (0.5, 0.5), (0.2, 0.8), (0.0, 1.0)]
 P3 = [(1.0, 0.0, 0.0), (0.1, 0.2, 0.7), (0.66, 0.32, 0.02), (0.33, 0.33, 0.34)]
 root = "runs/infer"
-train_many(
-    PPOConfig(env_id="gather-2obj", total_steps=400_000, learning_rate=1e-3, preference=P2[0]),
-    P2,
-    0,
-    [f"{root}/2obj/{name(p)}" for p in P2],
-    progress=False,
-)
-print("2obj experts done", flush=True)
+
+
+def experts(env_id: str, prefs: list, folder: str) -> None:
+    """Standard-PPO experts at ``prefs``, 4e5 steps each, as one vmapped program."""
+    config = PPOConfig(env_id=env_id, total_steps=400_000, learning_rate=1e-3, preference=prefs[0])
+    train_many(config, prefs, 0, [f"{root}/{folder}/{name(p)}" for p in prefs], progress=False)
+    print(f"{folder} experts done", flush=True)
+
+
+experts("gather-2obj", P2, "2obj")
 train(
     PPOConfig(env_id="gather-3obj", total_steps=2_000_000, learning_rate=1e-3),
     seed=0,
@@ -29,11 +31,4 @@ train(
     resume=False,
 )
 print("3obj gpb done", flush=True)
-train_many(
-    PPOConfig(env_id="gather-3obj", total_steps=400_000, learning_rate=1e-3, preference=P3[0]),
-    P3,
-    0,
-    [f"{root}/3obj/{name(p)}" for p in P3],
-    progress=False,
-)
-print("3obj experts done", flush=True)
+experts("gather-3obj", P3, "3obj")
