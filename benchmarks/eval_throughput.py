@@ -3,7 +3,7 @@
 Usage: python benchmarks/eval_throughput.py [--episodes-2obj 20] [--episodes-3obj 2] [--no-torch]
 
 Sweeps: the 101-preference 0.01 grid of ``gather-2obj`` and the 5151-preference grid of
-``gather-3obj`` (SPEC §4), actions sampled, ``max_steps`` steps per episode, one freshly
+``gather-3obj`` (docs/spec.md §4), actions sampled, ``max_steps`` steps per episode, one freshly
 initialised network shared by both implementations (its weights copied into the PyTorch
 module). The PyTorch reference is timed two ways, in the same invocation:
   - per preference (CleanRL style: one vectorised env of ``episodes`` envs per preference),

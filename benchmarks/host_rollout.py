@@ -17,11 +17,11 @@ import argparse
 import jax
 from common import best_time, machine
 
-from gpbppo.ppo import PPO, PPOConfig
+from gpbppo.ppo import PPOConfig, make_trainer
 
 
 def throughput(env_id: str, rollout: str, updates: int) -> float:
-    ppo = PPO.create(PPOConfig(env_id=env_id, rollout=rollout))
+    ppo = make_trainer(PPOConfig(env_id=env_id, rollout=rollout))
     state = {"runner": ppo.init(jax.random.PRNGKey(0))}
 
     def call():

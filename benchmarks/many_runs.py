@@ -4,7 +4,7 @@ in sequence (``PPO.run`` each).
 Usage: python benchmarks/many_runs.py [--env gather-2obj] [--runs 10] [--updates 20]
 
 Each run fixes its own preference (``--runs`` points spread over the 0.1 grid: standard PPO,
-SPEC §3) and its own seed. Prints the environment steps/s of all runs together both ways, their
+docs/spec.md §3) and its own seed. Prints the environment steps/s of all runs together both ways, their
 ratio, and how many programs ``run_many`` compiled. ``run_many`` vmaps the runs on
 accelerators and maps them one after another on CPU (``PPO.update_many``).
 """

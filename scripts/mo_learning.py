@@ -150,7 +150,7 @@ def main() -> None:
         r.update(
             steps=config.total_steps,
             train_s=train_s,
-            rollout="host" if policy.env_params is None else "jax",
+            rollout=policy.env_kind.rollout,
             config=overrides,
         )
         results[env_id] = r

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv, parse_layout
-from gpbppo.networks import init_params
+from gpbppo.networks import init_params, layer_names
 from gpbppo.policy import policy_from_params
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
@@ -33,7 +33,6 @@ def scene(text: str, num_objectives: int = 2, max_steps: int = 25, items_per_obj
         walls=jnp.asarray(walls),
         max_steps=jnp.asarray(max_steps, jnp.int32),
         region_map=jnp.zeros(walls.shape, jnp.int32),
-        region_preferences=jnp.full((1, num_objectives), 1.0 / num_objectives),
     )
     state = EnvState(
         agent_pos=jnp.asarray(agent, jnp.int32),
@@ -59,11 +58,13 @@ def reading_policy(env_id="gather-2obj", beta=6.0, seed=0):
     params = init_params(ppo.network, jax.random.PRNGKey(seed), ppo.env.observation_shape)
     p = jax.tree.map(np.array, params)["params"]
     k, trunk = ppo.env.num_objectives, SMALL_NET["trunk_features"]
-    hidden = np.zeros_like(p["Dense_1"]["kernel"])
+    names = layer_names(ppo.network)
+    hidden_layer, output_layer = names["actor_hidden"], names["actor_output"]
+    hidden = np.zeros_like(p[hidden_layer]["kernel"])
     hidden[trunk : trunk + k, :k] = np.eye(k)  # the raw preference, passed through the relu
-    p["Dense_1"] = {"kernel": hidden, "bias": np.zeros_like(p["Dense_1"]["bias"])}
-    logits = np.zeros_like(p["Dense_2"]["kernel"])
+    p[hidden_layer] = {"kernel": hidden, "bias": np.zeros_like(p[hidden_layer]["bias"])}
+    logits = np.zeros_like(p[output_layer]["kernel"])
     logits[:k, :k] = beta * np.eye(k)
-    p["Dense_2"] = {"kernel": logits, "bias": np.zeros_like(p["Dense_2"]["bias"])}
+    p[output_layer] = {"kernel": logits, "bias": np.zeros_like(p[output_layer]["bias"])}
     params = {"params": jax.tree.map(jnp.asarray, p)}
     return policy_from_params(config, params, {"file": f"reading-{env_id}"})

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gpbppo.networks import ActorCritic, Conv3x3, conv3x3, init_params
+from gpbppo.networks import ActorCritic, Conv3x3, conv3x3, init_params, layer_names
 
 
 def _reference_conv(x, kernel):
@@ -87,3 +87,17 @@ def test_conv3x3_under_vmap_equals_one_call_per_item(batched):
         np.testing.assert_allclose(values[i], expected_value, rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(grad_x[i], ex, rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(grad_k[i], ek, rtol=1e-4, atol=1e-4)
+
+
+def test_layer_names_name_each_dense_layer_by_its_role():
+    network = ActorCritic(
+        num_actions=8, num_objectives=3, conv_features=(4,), trunk_features=16, head_features=12
+    )
+    params = init_params(network, jax.random.PRNGKey(0), (5, 5, 5))["params"]
+    names = layer_names(network)
+    assert set(names.values()) == {n for n in params if n.startswith("Dense")}
+    shape = {role: params[name]["kernel"].shape for role, name in names.items()}
+    assert shape["trunk"] == (5 * 5 * 4, 16)
+    assert shape["actor_hidden"] == shape["critic_hidden"] == (16 + 3, 12)  # w concatenated
+    assert shape["actor_output"] == (12, 8)  # one logit per action
+    assert shape["critic_output"] == (12, 3)  # one value per objective

@@ -1,4 +1,5 @@
-"""Simplex validation, training samplers and evaluation grids (SPEC §2)."""
+"""Simplex validation, training samplers, evaluation grids (docs/spec.md §2), scalarisation and
+formatting."""
 
 import jax
 import numpy as np
@@ -7,8 +8,10 @@ import pytest
 from gpbppo.preferences import (
     SELECTED_PREFERENCES,
     evaluation_grid,
+    format_preference,
     make_sampler,
     parse_preference,
+    scalarize,
     simplex_grid,
     validate_preference,
 )
@@ -101,3 +104,28 @@ def test_samplers_stay_on_simplex_and_cover_it(sampling, k):
 def test_sampler_rejects_unknown_granularity():
     with pytest.raises(ValueError, match="sampling must be one of"):
         make_sampler("0.2", 2)
+
+
+def test_scalarize_is_the_product_summed_over_the_last_axis():
+    """NumPy in, NumPy out; JAX in, JAX out; both bit-identical to ``sum(x * w, -1)`` when
+    run eagerly (under jit XLA may fuse the multiply and the add: within an ulp)."""
+    rng = np.random.default_rng(0)
+    x = (rng.random((64, 5, 3)) * 6).astype(np.float32)
+    w = simplex_grid(3, 0.01)[rng.integers(0, 5151, (64, 1))]  # (64, 1, 3): broadcast
+    got = scalarize(x, w)
+    assert isinstance(got, np.ndarray) and got.shape == (64, 5) and got.dtype == np.float32
+    np.testing.assert_array_equal(got, np.sum(x * w, axis=-1))
+    on_jax = scalarize(jax.numpy.asarray(x), jax.numpy.asarray(w))
+    assert isinstance(on_jax, jax.Array)
+    np.testing.assert_array_equal(np.asarray(on_jax), got)
+    traced = jax.jit(scalarize)(jax.numpy.asarray(x), jax.numpy.asarray(w))
+    np.testing.assert_allclose(np.asarray(traced), got, rtol=1e-6)
+    assert scalarize(np.array([2.0, 4.0]), np.array([0.25, 0.75])) == 3.5
+
+
+def test_format_preference():
+    assert format_preference([0.7, 0.3]) == "[0.7,0.3]"
+    assert format_preference(np.array([1.0, 0.0], np.float32)) == "[1,0]"
+    # float32 entries print as the decimals they stand for, not 0.699999988079071
+    assert format_preference(np.float32([0.7, 0.3])) == "[0.7,0.3]"
+    assert format_preference([1 / 3, 2 / 3]) == "[0.3333,0.6667]"

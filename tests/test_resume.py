@@ -116,6 +116,31 @@ def test_resume_of_a_finished_run_changes_nothing(reference, tmp_path):
     assert metrics_without_timing(copy) == metrics_without_timing(reference)
 
 
+def test_a_checkpoint_of_an_earlier_version_loads_and_resumes_bit_identically(reference, tmp_path):
+    """Checkpoints written before the runner state dropped ``fixed_preference`` (a 1/K
+    placeholder for GPB PPO) hold that array too: it is ignored, and the run resumes to the
+    uninterrupted run's end."""
+    import shutil
+
+    copy = tmp_path / "old"
+    shutil.copytree(reference, copy)
+    *_, resume_from, _, _ = list_checkpoints(copy)  # update 20 of 24: a run killed there
+    for later in list_checkpoints(copy)[-2:]:
+        later.unlink()
+    with np.load(resume_from) as data:
+        arrays = {name: data[name] for name in data.files}
+    assert "state/fixed_preference" not in arrays
+    arrays["state/fixed_preference"] = np.full(2, 0.5, np.float32)  # as earlier versions wrote
+    np.savez(resume_from, **arrays)
+    assert load_policy(copy).meta["update"] == 20
+    train(None, out=copy, progress=False, resume=True)
+    a, b = final_arrays(reference), final_arrays(copy)
+    assert a.keys() == b.keys()
+    for name in a:
+        assert np.array_equal(a[name], b[name]), name
+    assert metrics_without_timing(copy) == metrics_without_timing(reference)
+
+
 def test_non_finite_loss_stops_training_and_keeps_last_checkpoint(tmp_path):
     out = tmp_path / "nan"
     # a huge learning rate makes the parameters overflow within a few updates

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import TINY
 
+from gpbppo.evaluation.mo import training_evaluation
 from gpbppo.ppo import PPOConfig
 from gpbppo.tracking import make_trackers, scalars
 from gpbppo.training import train
@@ -48,8 +49,7 @@ def test_training_logs_to_tensorboard_with_in_training_evaluation(tmp_path):
         progress=False,
         trackers=trackers,
         eval_every=32,
-        eval_weights=4,
-        eval_episodes=2,
+        evaluate=training_evaluation(4, 2),  # 4 equally spaced preferences, 2 episodes each
     )
     for tracker in trackers:
         tracker.close()
@@ -86,3 +86,9 @@ def test_unknown_tracker_and_mode_are_refused(tmp_path):
     pytest.importorskip("wandb")
     with pytest.raises(ValueError, match="wandb mode must be one of"):
         make_trackers(["wandb"], tmp_path, {}, "x", wandb_mode="cloud")
+
+
+def test_in_training_evaluation_is_passed_in_not_implied():
+    """The training loop imports no evaluation code: a period without a function is refused."""
+    with pytest.raises(ValueError, match="needs an evaluate function"):
+        train(PPOConfig(**TINY), eval_every=8, progress=False)

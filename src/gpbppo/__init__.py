@@ -1,17 +1,49 @@
-"""gpbppo: Generalized Preference-Based PPO for multi-objective reinforcement learning."""
+"""gpbppo: Generalized Preference-Based PPO for multi-objective reinforcement learning.
 
-from gpbppo.alignment.align import Expert, align, load_experts, make_expert
-from gpbppo.alignment.demos import (
-    Demonstrations,
-    load_demonstrations,
-    record_demonstrations,
-    save_demonstrations,
-)
-from gpbppo.alignment.infer import PreferenceEstimate, infer_preference
-from gpbppo.envs.registry import make, registered_ids
-from gpbppo.policy import Policy, load_policy
+The public names below are loaded on first use (PEP 562), so ``import gpbppo`` (and
+``import gpbppo.envs``) stays light: the environments without flax, optax or the trainer.
+Importing the package registers the gathering variants with Gymnasium when it is installed
+(``gymnasium.make("gpbppo/gather-2obj-v0")``).
+"""
 
-__version__ = "0.1.0"
+from __future__ import annotations
+
+import importlib
+
+from gpbppo._version import __version__
+
+# public name -> the module that defines it
+_EXPORTS = {
+    "Demonstrations": "gpbppo.alignment.demos",
+    "Expert": "gpbppo.alignment.align",
+    "Policy": "gpbppo.policy",
+    "PreferenceEstimate": "gpbppo.alignment.infer",
+    "align": "gpbppo.alignment.align",
+    "infer_preference": "gpbppo.alignment.infer",
+    "load_demonstrations": "gpbppo.alignment.demos",
+    "load_experts": "gpbppo.alignment.align",
+    "load_policy": "gpbppo.policy",
+    "make": "gpbppo.envs.registry",
+    "make_expert": "gpbppo.alignment.align",
+    "record_demonstrations": "gpbppo.alignment.demos",
+    "registered_ids": "gpbppo.envs.registry",
+    "save_demonstrations": "gpbppo.alignment.demos",
+}
+
+__all__ = ["__version__", *sorted(_EXPORTS)]
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'gpbppo' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value  # later lookups find it without calling __getattr__
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
 
 try:  # Gymnasium is optional: with it, gpbppo/<id> ids are registered for gymnasium.make
     from gpbppo.envs.gym_env import register_gymnasium_envs
@@ -19,20 +51,3 @@ except ImportError:
     pass
 else:
     register_gymnasium_envs()
-__all__ = [
-    "Demonstrations",
-    "Expert",
-    "Policy",
-    "PreferenceEstimate",
-    "__version__",
-    "align",
-    "infer_preference",
-    "load_demonstrations",
-    "load_experts",
-    "load_policy",
-    "make",
-    "make_expert",
-    "record_demonstrations",
-    "registered_ids",
-    "save_demonstrations",
-]

@@ -9,14 +9,14 @@ a template pytree by name, so loading never executes anything read from disk.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
+
+from gpbppo.files import atomic_write_bytes
 
 FORMAT = "gpbppo-checkpoint"
 FORMAT_VERSION = 2  # 2: conv kernels stored (3, 3, C, F) under Conv3x3_i/kernel
@@ -49,7 +49,10 @@ def flatten_named(tree: Any, prefix: str) -> dict[str, np.ndarray]:
 
 
 def unflatten_named(template: Any, arrays: dict[str, np.ndarray], prefix: str) -> Any:
-    """Fill ``template``'s structure with ``arrays`` by name; shapes and dtypes must match."""
+    """Fill ``template``'s structure with ``arrays`` by name; shapes and dtypes must match.
+
+    Arrays the template has no leaf for are ignored: checkpoints of earlier versions (whose
+    runner state also held ``fixed_preference``) load into today's state."""
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
     restored = []
     for path, leaf in leaves:
@@ -65,22 +68,6 @@ def unflatten_named(template: Any, arrays: dict[str, np.ndarray], prefix: str) -
             )
         restored.append(value)
     return jax.tree_util.tree_unflatten(treedef, restored)
-
-
-def atomic_write_bytes(path: Path, write) -> None:
-    """Write through ``write(file)`` to a temporary name, fsync, then rename over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def save_checkpoint(path: Path, state: Any, meta: dict) -> Path:

@@ -1,4 +1,4 @@
-"""The GPB PPO actor-critic (SPEC §3): CNN trunk over the preference-augmented grid, a dense
+"""The GPB PPO actor-critic (docs/spec.md §3): CNN trunk over the preference-augmented grid, a dense
 layer, the raw preference concatenated again, an actor head and a vector critic head; and its
 MLP twin for vector observations (MO-Gymnasium environments), which shares the heads.
 
@@ -9,11 +9,15 @@ Shapes: ``obs (..., H, W, C)`` (or ``(..., D)`` for the MLP), ``preference (...,
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: the config's package imports this module
+    from gpbppo.ppo.config import PPOConfig
 
 
 def augment(obs: jax.Array, preference: jax.Array) -> jax.Array:
@@ -212,9 +216,53 @@ class MLPActorCritic(nn.Module):
         )
 
 
+HEAD_ROLES = ("actor_hidden", "actor_output", "critic_hidden", "critic_output")
+
+
+def layer_names(network: ActorCritic | MLPActorCritic) -> dict[str, str]:
+    """The parameter-tree name of each dense layer by its role: ``"trunk"`` (the CNN's dense
+    layer) or ``"trunk_0"``, ``"trunk_1"``, ... (the MLP's), then the heads' ``HEAD_ROLES``.
+
+    The layers keep flax's automatic names (``Dense_<creation index>``): they are the names
+    every checkpoint stores, and flax derives each layer's initialisation key from its name,
+    so naming them explicitly would change every seed's initial parameters. Code that edits a
+    layer asks this function instead of spelling the automatic name.
+    """
+    if isinstance(network, MLPActorCritic):
+        trunk = {f"trunk_{i}": f"Dense_{i}" for i in range(len(network.mlp_features))}
+    else:
+        trunk = {"trunk": "Dense_0"}
+    first = len(trunk)
+    heads = {role: f"Dense_{first + i}" for i, role in enumerate(HEAD_ROLES)}
+    return trunk | heads
+
+
 def init_params(network: nn.Module, key: jax.Array, obs_shape: tuple[int, ...]) -> dict:
     """Initialise parameters for one network (call once per seed, then stack: vmapping the
     orthogonal initialiser was seen to hang under jit)."""
     obs = jnp.zeros((1, *obs_shape), jnp.float32)
     w = jnp.full((1, network.num_objectives), 1.0 / network.num_objectives, jnp.float32)
     return network.init(key, obs, w)
+
+
+def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
+    """The network ``config`` describes for ``env``: the CNN actor-critic for grid
+    observations ``(H, W, C)``, the MLP one for vector observations ``(D,)`` (whose bounds
+    ``env.observation_low/high`` scale the input). ``env`` is a JAX environment or a
+    ``HostEnvSpec``: anything with ``observation_shape``, ``num_actions``, ``num_objectives``."""
+    if len(env.observation_shape) == 1:
+        return MLPActorCritic(
+            num_actions=env.num_actions,
+            num_objectives=env.num_objectives,
+            observation_low=tuple(float(v) for v in env.observation_low),
+            observation_high=tuple(float(v) for v in env.observation_high),
+            mlp_features=tuple(config.mlp_features),
+            head_features=config.head_features,
+        )
+    return ActorCritic(
+        num_actions=env.num_actions,
+        num_objectives=env.num_objectives,
+        conv_features=tuple(config.conv_features),
+        trunk_features=config.trunk_features,
+        head_features=config.head_features,
+    )

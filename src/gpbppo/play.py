@@ -5,14 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 from PIL import Image
 
 from gpbppo.envs.gathering import ACTION_NAMES, EnvState
 from gpbppo.envs.gathering.render import render_rgb, render_text
+from gpbppo.evaluation.host_episodes import JaxHostEnv, run_host_episodes
 from gpbppo.policy import Policy
+from gpbppo.preferences import format_preference, scalarize
 
 
 @dataclass(frozen=True)
@@ -28,41 +28,39 @@ class Episode:
 
     @property
     def objective_rewards(self) -> np.ndarray:
+        """``(K,)`` the summed reward vector."""
         return self.rewards.sum(0)
 
     @property
     def episode_return(self) -> float:
-        return float(self.objective_rewards @ self.preference)
+        """The scalarised return ``w . sum_t r_t``."""
+        return float(scalarize(self.objective_rewards, self.preference))
 
 
 def play_episode(
     policy: Policy, preference, seed: int = 0, greedy: bool = False, horizon: int | None = None
 ) -> Episode:
-    """Play one episode at ``preference`` from the reset drawn by ``seed``."""
+    """Play one episode at ``preference`` from the reset drawn by ``seed``, ``horizon`` steps
+    (default: the environment's time limit), one host step at a time."""
     w = np.asarray(policy.check_preference(preference))
-    env, params = policy.env, policy.env_params
-    horizon = int(params.max_steps) if horizon is None else horizon
-    key = jax.random.PRNGKey(seed)
-    key, reset_key = jax.random.split(key)
-    obs, state = env.reset(reset_key, params)
-    step = jax.jit(env.step)
-    states, actions, rewards = [state], [], []
-    frames = [f"t=0  preference {np.round(w, 3).tolist()}\n" + render_text(state, params)]
-    total = np.zeros(env.num_objectives)
-    for t in range(horizon):
-        key, act_key = jax.random.split(key)
-        action = int(policy.act(obs, w, act_key, greedy=greedy))
-        obs, state, reward, _, _ = step(act_key, state, jnp.asarray(action), params)
-        reward = np.asarray(reward)
-        total += reward
-        states.append(state)
-        actions.append(action)
-        rewards.append(reward)
+    params = policy.env_params
+    horizon = int(params.max_steps) if horizon is None else int(horizon)
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    env = JaxHostEnv(policy.env, params, horizon)
+
+    def act(obs, _preferences):  # the action is drawn with the step's own key, as always
+        return np.array([int(policy.act(obs[0], w, env.step_key, greedy=greedy))])
+
+    run_host_episodes(env, act, w[None], seed=seed)
+    frames = [f"t=0  preference {format_preference(w)}\n" + render_text(env.states[0], params)]
+    collected = np.cumsum(np.asarray(env.rewards, np.float64), 0)  # (T, K)
+    for t, (action, state) in enumerate(zip(env.actions, env.states[1:], strict=True)):
         frames.append(
             f"t={t + 1}  action {ACTION_NAMES[action]:<13} collected "
-            f"{' '.join(f'{v:.0f}' for v in total)}\n" + render_text(state, params)
+            f"{' '.join(f'{v:.0f}' for v in collected[t])}\n" + render_text(state, params)
         )
-    return Episode(states, actions, np.array(rewards), w, frames, params)
+    return Episode(env.states, env.actions, np.array(env.rewards), w, frames, params)
 
 
 def save_gif(episode: Episode, path: str | Path, cell: int = 32, frame_ms: int = 250) -> Path:

@@ -11,7 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gpbppo.experiments.results import columns, read_csv, vector  # noqa: E402
+from gpbppo.preferences import format_preference  # noqa: E402
+from gpbppo.results_io import columns, read_csv, vector  # noqa: E402
 
 
 def _save(fig, path: Path) -> Path:
@@ -59,11 +60,7 @@ def plot_compare(results_csv: Path, out: Path) -> Path:
     """Bars of the mean return ± std per preference, GPB PPO beside standard PPO."""
     rows = read_csv(results_csv)
     prefs = columns(rows, "preference")
-    labels = []
-    for p in prefs:
-        label = "[" + ",".join(f"{v:g}" for v in p) + "]"
-        if label not in labels:
-            labels.append(label)
+    labels = list(dict.fromkeys(format_preference(p) for p in prefs))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     width = 0.8 / len(methods)
     fig, ax = plt.subplots(figsize=(max(6, len(labels) * 0.9), 4))
@@ -71,7 +68,7 @@ def plot_compare(results_csv: Path, out: Path) -> Path:
         xs, means, stds = [], [], []
         for row, p in zip(rows, prefs, strict=True):
             if row["method"] == method:
-                xs.append(labels.index("[" + ",".join(f"{v:g}" for v in p) + "]"))
+                xs.append(labels.index(format_preference(p)))
                 means.append(row["return_mean"])
                 stds.append(row["return_std"])
         ax.bar(

@@ -17,10 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.checkpoint import CheckpointError, latest_checkpoint, read_checkpoint, unflatten_named
-from gpbppo.envs.registry import make_env
-from gpbppo.networks import ActorCritic, MLPActorCritic, init_params
+from gpbppo.envs.kinds import EnvKind
+from gpbppo.envs.registry import env_kind, load_env
+from gpbppo.networks import ActorCritic, MLPActorCritic, init_params, make_network
 from gpbppo.ppo.config import PPOConfig
-from gpbppo.ppo.train import make_network
 from gpbppo.preferences import validate_preference
 
 
@@ -30,7 +30,8 @@ class Policy:
 
     ``act``, ``logits`` and ``values`` take one observation (``env.observation_shape``: ``(H, W,
     C)`` for the gathering grids, ``(D,)`` for vector observations) or a batch ``(..., *shape)``
-    with a preference ``(K,)`` (shared) or ``(..., K)``.
+    with a preference ``(K,)`` (shared) or ``(..., K)``, and validate the preference: they are
+    the API boundary. Loops that validated their preferences once call ``forward``.
     """
 
     network: ActorCritic | MLPActorCritic
@@ -48,6 +49,11 @@ class Policy:
     def num_objectives(self) -> int:
         return self.env.num_objectives
 
+    @cached_property
+    def env_kind(self) -> EnvKind:
+        """What the environment is (stepped in JAX or on the host, a gathering grid or not)."""
+        return env_kind(self.config.env_id, self.config.rollout)
+
     def check_preference(self, preference) -> jax.Array:
         """Validate one ``(K,)`` or a batch ``(..., K)`` of preferences for this policy."""
         w = np.asarray(preference, np.float32)
@@ -60,8 +66,15 @@ class Policy:
         return jax.jit(self.network.apply)
 
     def _batched(self, obs, preference):
+        return self.forward(obs, self.check_preference(preference))
+
+    def forward(self, obs, preference) -> tuple[jax.Array, jax.Array]:
+        """``(logits (..., A), values (..., K))`` without validating ``preference``: for loops
+        over environment steps whose preferences were validated once, before the loop (the
+        public methods validate on every call). ``obs`` is checked against the observation
+        shape (cheap: shapes only)."""
         obs = jnp.asarray(obs, jnp.float32)
-        w = self.check_preference(preference)
+        w = jnp.asarray(preference, jnp.float32)
         shape = tuple(self.env.observation_shape)
         if obs.shape[obs.ndim - len(shape) :] != shape:
             raise ValueError(
@@ -87,11 +100,9 @@ class Policy:
         return jax.random.categorical(key, logits)
 
     def require_gathering(self, what: str) -> Policy:
-        """``self`` if it was trained on a gathering grid (SPEC §1), which ``what`` needs
+        """``self`` if it was trained on a gathering grid (docs/spec.md §1), which ``what`` needs
         (the thesis' protocols, play, demonstrations, the explorer); else ``ValueError``."""
-        from gpbppo.envs.registry import is_gathering
-
-        if not is_gathering(self.env_id):
+        if not self.env_kind.gathering:
             raise ValueError(
                 f"{what} needs a policy trained on a gathering environment (gather-2obj, "
                 f"gather-3obj); this one was trained on {self.env_id}: evaluate it with "
@@ -116,8 +127,14 @@ class Policy:
         return int(jnp.argmax(logits))
 
 
-def policy_from_params(config: PPOConfig, params: dict, meta: dict | None = None) -> Policy:
-    env, env_params = make_env(config.env_id, config.rollout)
+def policy_from_params(
+    config: PPOConfig, params: dict, meta: dict | None = None, env=None, env_params=None
+) -> Policy:
+    """The policy of ``params`` trained with ``config``. ``env`` (with its ``env_params``):
+    the environment already built for ``config`` (a trainer's), else it is built here."""
+    if env is None:
+        loaded = load_env(config.env_id, config.rollout)
+        env, env_params = loaded.env, loaded.params
     return Policy(make_network(config, env), params, config, env, env_params, meta or {})
 
 
@@ -129,10 +146,10 @@ def load_policy(path: str | Path) -> Policy:
         config = PPOConfig.from_dict(meta["config"])
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"{file} has an invalid config in its header ({err})") from err
-    env, _ = make_env(config.env_id, config.rollout)
-    network = make_network(config, env)
-    template = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    loaded = load_env(config.env_id, config.rollout)
+    network = make_network(config, loaded.env)
+    template = init_params(network, jax.random.PRNGKey(0), loaded.env.observation_shape)
     params = unflatten_named(template, arrays, "state/params")
-    return policy_from_params(
-        config, jax.tree.map(jnp.asarray, params), {**meta, "file": str(file)}
-    )
+    meta = {**meta, "file": str(file)}
+    params = jax.tree.map(jnp.asarray, params)
+    return Policy(network, params, config, loaded.env, loaded.params, meta)

@@ -1,4 +1,4 @@
-"""Preferences over objectives (SPEC §2): validation, training samplers, evaluation grids.
+"""Preferences over objectives (docs/spec.md §2): validation, training samplers, evaluation grids.
 
 A preference is a ``(K,)`` vector on the simplex (``w_i >= 0``, ``sum w = 1``). Anything else is
 a ``ValueError`` at the API boundary: preferences are never silently renormalised.
@@ -16,7 +16,7 @@ import numpy as np
 SIMPLEX_TOL = 1e-6
 SAMPLINGS = ("float", "0.05", "0.1")
 
-# the selected preferences of the thesis' comparison (SPEC §4.2)
+# the selected preferences of the thesis' comparison (docs/spec.md §4.2)
 SELECTED_PREFERENCES: dict[int, tuple[tuple[float, ...], ...]] = {
     2: (
         (1.0, 0.0),
@@ -109,7 +109,7 @@ def simplex_grid(num_objectives: int, step: float) -> np.ndarray:
 
 
 def evaluation_grid(num_objectives: int) -> np.ndarray:
-    """The 0.01 evaluation grid of SPEC §2: ``(101, 2)`` or ``(5151, 3)``."""
+    """The 0.01 evaluation grid of docs/spec.md §2: ``(101, 2)`` or ``(5151, 3)``."""
     return simplex_grid(num_objectives, 0.01)
 
 
@@ -139,6 +139,20 @@ def make_sampler(
     raise ValueError(f"sampling must be one of {', '.join(SAMPLINGS)}, got {sampling!r}")
 
 
+def scalarize(vector, preference):
+    """Linear scalarisation ``w . x`` over the last axis: ``(..., K), (..., K) -> (...)``,
+    broadcasting the leading axes.
+
+    The one scalarisation of the package, for NumPy arrays (NumPy out) and JAX arrays or
+    tracers (JAX out): the product summed over the last axis, the trainer's expression, and
+    not a matrix product, which rounds differently in about one result in five (BLAS fuses
+    multiply-adds; so may XLA inside a jitted program).
+    """
+    return (vector * preference).sum(-1)
+
+
 def format_preference(preference: Sequence[float] | np.ndarray) -> str:
-    """``[0.7, 0.3]`` -> ``"[0.7,0.3]"`` with at most 4 significant decimals."""
+    """``[0.7, 0.3]`` -> ``"[0.7,0.3]"``: each entry with at most 4 significant digits, no
+    spaces. The one way a preference is written for people (CLI output, reports, figure
+    labels); vectors over the objectives (rewards, ratios) are written the same way."""
     return "[" + ",".join(f"{float(v):.4g}" for v in np.asarray(preference)) + "]"

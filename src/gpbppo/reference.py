@@ -1,4 +1,4 @@
-"""Reference figures as data: the thesis' results and the exact ceilings (SPEC §5)."""
+"""Reference figures as data: the thesis' results and the exact ceilings (docs/spec.md §5)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ THESIS_TABLE_5_3: dict[tuple[float, ...], tuple[float, float]] = {
     (0.0, 1.0): (6.00, 5.97),
 }
 
-# upper bounds on the mean return (dynamic programme over collection orders, SPEC §5)
+# upper bounds on the mean return (dynamic programme over collection orders, docs/spec.md §5)
 CEILINGS: dict[str, dict[tuple[float, ...], float]] = {
     "gather-2obj": {
         (1.0, 0.0): 5.99,
@@ -48,7 +48,7 @@ def _key(preference) -> tuple[float, ...]:
 
 
 def ceiling(env_id: str, preference) -> float | None:
-    """The SPEC §5 upper bound for ``preference`` on ``env_id``, if one is tabulated."""
+    """The docs/spec.md §5 upper bound for ``preference`` on ``env_id``, if one is tabulated."""
     name = env_id.removesuffix("-v0")
     table = {_key(k): v for k, v in CEILINGS.get(name, {}).items()}
     return table.get(_key(preference))

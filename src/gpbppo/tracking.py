@@ -2,7 +2,7 @@
 
 The names are the ones CleanRL and MORL-Baselines users know: ``charts/episodic_return``,
 ``losses/*`` every update, ``eval/hypervolume`` and ``eval/eum`` at each in-training
-evaluation (``training.train(eval_every=...)``). Vector metrics (``charts/objective_rewards``)
+evaluation (``training.train(eval_every=..., evaluate=...)``). Vector metrics (``charts/objective_rewards``)
 are logged one scalar per objective (``charts/objective_rewards/0``, ...).
 
 ``make_trackers(["tensorboard", "wandb"], run_dir, ...)``: TensorBoard event files under

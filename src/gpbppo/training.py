@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
@@ -19,9 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from gpbppo import __version__
+from gpbppo._version import __version__
 from gpbppo.checkpoint import (
-    atomic_write_bytes,
     checkpoint_name,
     latest_checkpoint,
     prune_checkpoints,
@@ -29,12 +29,21 @@ from gpbppo.checkpoint import (
     save_checkpoint,
     unflatten_named,
 )
+from gpbppo.files import atomic_write_bytes
 from gpbppo.policy import Policy, load_policy, policy_from_params
 from gpbppo.ppo.config import PPOConfig
+from gpbppo.ppo.factory import make_trainer
 from gpbppo.ppo.train import PPO, RunnerState
 
 RUN_FILE = "run.json"
 METRICS_FILE = "metrics.jsonl"
+
+# An in-training evaluation: ``evaluate(policy, seed) -> {"eval/...": value}``, called with
+# the policy of the current parameters and the run's seed plus the updates done (so that each
+# evaluation draws other episodes, and a resumed run repeats the uninterrupted run's). The
+# evaluation layer provides them (``evaluation.mo.training_evaluation``): passed in, not
+# imported, so the training loop depends on no evaluation code.
+Evaluation = Callable[[Policy, int], dict]
 
 
 def chunk_length(num_updates: int, target: int) -> int:
@@ -147,8 +156,7 @@ def train(
     resume: bool = False,
     trackers: list | None = None,
     eval_every: int = 0,
-    eval_weights: int = 0,
-    eval_episodes: int = 5,
+    evaluate: Evaluation | None = None,
 ) -> Policy:
     """Train one run of GPB PPO (or standard PPO if ``config.preference`` is set).
 
@@ -156,11 +164,16 @@ def train(
     ``checkpoint_every`` chunks (and at the end). With ``resume``, continues from the newest
     checkpoint in ``out`` (its config and seed win; ``config`` may be None) and ends exactly
     where an uninterrupted run would. ``trackers`` (``tracking.make_trackers``) receive every
-    metrics row. With ``eval_every`` (updates; chunks are made no longer) and ``eval_weights``,
-    the policy is evaluated at that many equally spaced weights (``eval_episodes`` each) and
-    ``eval/hypervolume``, ``eval/eum`` are logged (``evaluation.mo.training_metrics``).
-    Returns the trained ``Policy``.
+    metrics row. Every ``eval_every`` updates (chunks are made no longer; 0: never) and at the
+    end, ``evaluate`` (an ``Evaluation``, e.g. ``evaluation.mo.training_evaluation(32, 5)``: the
+    ``eval/hypervolume`` and ``eval/eum`` at equally spaced preferences) adds its metrics to
+    that update's row. The environment is built once, by the trainer, and the config validated
+    against it. Returns the trained ``Policy``.
     """
+    if eval_every < 0 or (eval_every and evaluate is None):
+        raise ValueError(f"eval_every={eval_every} needs an evaluate function (and must be >= 0)")
+    if not eval_every:
+        evaluate = None  # eval_every 0: never
     run_dir = Path(out) if out is not None else None
     if resume:
         if run_dir is None:
@@ -168,7 +181,7 @@ def train(
         config = load_run_config(run_dir)
     if config is None:
         raise ValueError("a new run needs a config")
-    ppo = PPO.create(config)
+    ppo = make_trainer(config)
     if resume:
         runner, seed = _restore(run_dir, ppo)
         _truncate_metrics(run_dir / METRICS_FILE, int(runner.update))
@@ -209,17 +222,12 @@ def train(
                 for row in rows:
                     row["charts/SPS"] = (done_updates - first_update) * config.batch_size / elapsed
                     recent.append(row["charts/episodic_return"])
-                if (
-                    eval_every
-                    and eval_weights
-                    and (
-                        done_updates // eval_every > (done_updates - n) // eval_every
-                        or done_updates == total
-                    )
+                if evaluate is not None and (
+                    done_updates // eval_every > (done_updates - n) // eval_every
+                    or done_updates == total
                 ):
-                    rows[-1].update(
-                        _evaluate_during_training(config, runner, seed, eval_weights, eval_episodes)
-                    )
+                    policy = _policy(ppo, runner.params)
+                    rows[-1].update(evaluate(policy, seed + int(runner.update)))
                 for tracker in trackers or ():
                     for row in rows:
                         tracker.log(row, row["step"])
@@ -234,17 +242,12 @@ def train(
                 )
     finally:
         ppo.close()  # the host path's environments
-    return policy_from_params(config, runner.params, run_meta(config, seed, done_updates))
+    return _policy(ppo, runner.params, run_meta(config, seed, done_updates))
 
 
-def _evaluate_during_training(
-    config: PPOConfig, runner: RunnerState, seed: int, count: int, episodes: int
-) -> dict:
-    from gpbppo.evaluation.mo import equally_spaced_weights, training_metrics
-
-    policy = policy_from_params(config, runner.params)
-    weights = equally_spaced_weights(policy.num_objectives, count)
-    return training_metrics(policy, weights, episodes, seed=seed + int(runner.update))
+def _policy(ppo: PPO, params: dict, meta: dict | None = None) -> Policy:
+    """The policy of ``params`` on the trainer's own environment (not built again)."""
+    return policy_from_params(ppo.config, params, meta, env=ppo.env, env_params=ppo.env_params)
 
 
 def train_many(
@@ -299,7 +302,7 @@ def _train_stacked(
     progress: bool,
 ) -> list[Policy]:
     """Runs that differ only in key and fixed preference, stacked and trained together."""
-    ppo = PPO.create(configs[0])
+    ppo = make_trainer(configs[0])
     total = ppo.config.num_updates
     finished = []
     for out in outs:

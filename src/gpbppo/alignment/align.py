@@ -4,7 +4,7 @@ Each expert has a preference (given, or inferred from its demonstrations) and op
 scope: a window of time steps ``[start, stop)`` or a region of the grid. The experts that
 apply at a step (or in a region) are combined into one preference by a rule:
 
-- ``"mean"``: the weighted mean of their preferences;
+- ``"mean"``: their preferences' mean, weighted by each expert's importance;
 - ``"maxmin"`` ("no expert left behind"): the preference on the policy's front whose worst
   scalarised outcome over those experts is largest, ``argmax_w min_i w_i . F(w)``, where
   ``F(w)`` is the policy's mean objective reward vector at ``w`` (measured over a grid).
@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.alignment.demos import load_demonstrations
@@ -32,14 +31,17 @@ from gpbppo.alignment.infer import infer_preference
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.evaluation.scenarios import region_shift_episodes, time_shift_rewards
 from gpbppo.policy import Policy
-from gpbppo.preferences import format_preference, simplex_grid, validate_preference
+from gpbppo.preferences import format_preference, scalarize, simplex_grid, validate_preference
 
 RULES = ("mean", "maxmin")
+# the fields of an expert in an experts file
+EXPERT_FIELDS = ("name", "preference", "demos", "importance", "steps", "region")
 
 
 @dataclass(frozen=True)
 class Expert:
-    """One expert: a preference ``(K,)``, a weight for ``"mean"``, and an optional scope.
+    """One expert: a preference ``(K,)``, an importance (its weight in ``"mean"``), and an
+    optional scope.
 
     ``steps = (start, stop)`` scopes it to time steps ``start <= t < stop``; ``region = r`` to
     the cells of region ``r``; neither: everywhere. ``inferred`` holds the estimate's summary
@@ -48,7 +50,7 @@ class Expert:
 
     name: str
     preference: np.ndarray
-    weight: float = 1.0
+    importance: float = 1.0
     steps: tuple[int, int] | None = None
     region: int | None = None
     inferred: dict | None = field(default=None, compare=False)
@@ -66,8 +68,9 @@ def load_experts(path: str | Path, policy: Policy) -> list[Expert]:
     """Read an experts file (JSON) and infer the preferences given as demonstrations.
 
     Format: ``{"experts": [{"name": ..., "preference": [...] | "demos": "file.npz",
-    "weight": 1.0, "steps": [start, stop] | "region": r}, ...]}``; ``demos`` paths are relative
-    to the experts file.
+    "importance": 1.0, "steps": [start, stop] | "region": r}, ...]}``; ``demos`` paths are
+    relative to the experts file. ``"weight"``, the importance's name in older files, is read
+    as ``"importance"``.
     """
     path = Path(path)
     try:
@@ -84,9 +87,13 @@ def load_experts(path: str | Path, policy: Policy) -> list[Expert]:
         where = f"{path}: expert {i}"
         if not isinstance(entry, dict):
             raise ValueError(f"{where} must be an object")
-        unknown = set(entry) - {"name", "preference", "demos", "weight", "steps", "region"}
+        unknown = set(entry) - {*EXPERT_FIELDS, "weight"}
         if unknown:
             raise ValueError(f"{where} has unknown field(s) {', '.join(sorted(unknown))}")
+        if "weight" in entry:  # the older files' name
+            if "importance" in entry:
+                raise ValueError(f"{where} gives both 'importance' and 'weight' (its old name)")
+            entry = {**entry, "importance": entry["weight"]}
         name = str(entry.get("name", f"expert-{i}"))
         inferred = None
         if ("preference" in entry) == ("demos" in entry):
@@ -102,7 +109,7 @@ def load_experts(path: str | Path, policy: Policy) -> list[Expert]:
                 policy,
                 name,
                 preference,
-                weight=entry.get("weight", 1.0),
+                importance=entry.get("importance", 1.0),
                 steps=entry.get("steps"),
                 region=entry.get("region"),
                 inferred=inferred,
@@ -112,16 +119,16 @@ def load_experts(path: str | Path, policy: Policy) -> list[Expert]:
 
 
 def make_expert(
-    policy: Policy, name: str, preference, weight=1.0, steps=None, region=None, inferred=None
+    policy: Policy, name: str, preference, importance=1.0, steps=None, region=None, inferred=None
 ) -> Expert:
     """A validated ``Expert`` for ``policy``'s environment."""
     w = validate_preference(preference, policy.num_objectives, name=f"{name}: preference")
     try:
-        weight = float(weight)
+        importance = float(importance)
     except (TypeError, ValueError) as err:
-        raise ValueError(f"{name}: weight must be a number, got {weight!r}") from err
-    if not np.isfinite(weight) or weight <= 0:
-        raise ValueError(f"{name}: weight must be positive, got {weight}")
+        raise ValueError(f"{name}: importance must be a number, got {importance!r}") from err
+    if not np.isfinite(importance) or importance <= 0:
+        raise ValueError(f"{name}: importance must be positive, got {importance}")
     if steps is not None and region is not None:
         raise ValueError(f"{name}: give either 'steps' or 'region', not both")
     if steps is not None:
@@ -135,14 +142,14 @@ def make_expert(
             )
         steps = (int(steps[0]), int(steps[1]))
     if region is not None:
-        num_regions = int(policy.env_params.region_preferences.shape[0])
+        num_regions = int(policy.env_params.region_map.max()) + 1
         if isinstance(region, bool) or not isinstance(region, int):
             raise ValueError(f"{name}: region must be an integer, got {region!r}")
         if not 0 <= region < num_regions:
             raise ValueError(
                 f"{name}: region must be in 0..{num_regions - 1} for {policy.env_id}, got {region}"
             )
-    return Expert(name, w, weight, steps, region, inferred)
+    return Expert(name, w, importance, steps, region, inferred)
 
 
 @dataclass(frozen=True)
@@ -170,19 +177,19 @@ def combine(experts: list[Expert], rule: str, front: Front | None = None) -> np.
     """One preference ``(K,)`` for ``experts`` under ``rule`` (``front`` needed for maxmin)."""
     if not experts:
         raise ValueError("no experts to combine")
-    prefs = np.stack([e.preference for e in experts]).astype(np.float64)
-    weights = np.asarray([e.weight for e in experts], np.float64)
+    prefs = np.stack([e.preference for e in experts]).astype(np.float64)  # (X, K)
+    importance = np.asarray([e.importance for e in experts], np.float64)  # (X,)
     if rule == "mean":
-        w = weights @ prefs / weights.sum()
+        w = importance @ prefs / importance.sum()
         return (w / w.sum()).astype(np.float32)
     if rule == "maxmin":
         if front is None:
             raise ValueError("the maxmin rule needs the policy's front")
-        utilities = front.objectives @ prefs.T  # (P, experts)
+        utilities = scalarize(front.objectives[:, None, :], prefs[None, :, :])  # (P, X)
         worst = utilities.min(1)
-        # among near-ties of the worst case, the best weighted mean utility
+        # among near-ties of the worst case, the best importance-weighted mean utility
         near = worst >= worst.max() - 1e-9
-        mean = utilities @ weights / weights.sum()
+        mean = utilities @ importance / importance.sum()
         best = int(np.argmax(np.where(near, mean, -np.inf)))
         return front.preferences[best].astype(np.float32)
     raise ValueError(f"rule must be one of {', '.join(RULES)}, got {rule!r}")
@@ -197,7 +204,7 @@ class Alignment:
         kind: ``"single"``, ``"time"`` or ``"region"``.
         preferences: ``(K,)`` the one preference (single), ``(T, K)`` the schedule (time) or
             ``(R, K)`` the regions' preferences (region).
-        experts: one row per expert: name, preference, scope, weight, ``return_mean``,
+        experts: one row per expert: name, preference, scope, importance, ``return_mean``,
             ``return_std``, ``solo_mean`` (its scope handed to it alone) and
             ``ratio = return_mean / solo_mean``.
         episodes: episodes per evaluation.
@@ -282,20 +289,18 @@ def align(
         return combine(group or experts, rule, front)
 
     if kind == "region":
-        num_regions = int(policy.env_params.region_preferences.shape[0])
+        num_regions = int(policy.env_params.region_map.max()) + 1
         prefs = np.stack(
             [group_preference([e for e in experts if e.region == r]) for r in range(num_regions)]
         )
 
         def run(region_preferences):
-            env_params = policy.env_params.replace(
-                region_preferences=jnp.asarray(region_preferences, jnp.float32)
-            )
             out = region_shift_episodes(
                 policy.network,
                 policy.params,
                 policy.env,
-                env_params,
+                policy.env_params,
+                region_preferences,
                 combine(experts, "mean"),
                 horizon,
                 rollouts,
@@ -307,7 +312,7 @@ def align(
 
         def score(expert, rewards, region_rewards):
             got = region_rewards[:, expert.region] if expert.region is not None else rewards.sum(1)
-            return got @ expert.preference
+            return scalarize(got, expert.preference)  # (E,)
 
     else:
         if kind == "time":
@@ -338,7 +343,8 @@ def align(
             return rewards, None
 
         def score(expert, rewards, _):
-            return (rewards * _time_mask(expert, horizon)[None, :, None]).sum(1) @ expert.preference
+            in_scope = (rewards * _time_mask(expert, horizon)[None, :, None]).sum(1)  # (E, K)
+            return scalarize(in_scope, expert.preference)  # (E,)
 
     aligned = run(prefs)
     solo = {e.name: run(_solo(e, prefs, kind)) for e in experts}
@@ -352,7 +358,7 @@ def align(
                 "preference": [round(float(v), 6) for v in e.preference],
                 "inferred": e.inferred is not None,
                 "scope": e.scope,
-                "weight": e.weight,
+                "importance": e.importance,
                 "return_mean": float(got.mean()),
                 "return_std": float(got.std()),
                 "solo_mean": alone,

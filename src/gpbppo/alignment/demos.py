@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 
 import jax
@@ -26,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.envs.registry import canonical_id, make
-from gpbppo.evaluation.scenarios import act
+from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
 from gpbppo.policy import Policy
 from gpbppo.preferences import validate_preference
 
@@ -179,26 +178,8 @@ def load_demonstrations(path: str | Path) -> Demonstrations:
     )
 
 
-@partial(jax.jit, static_argnames=("network", "env", "horizon", "greedy"))
-def _record(network, env, horizon, greedy, params, env_params, preference, keys):
-    """Observations ``(E, T, H, W, C)`` and actions ``(E, T)`` of episodes from ``keys (E,)``."""
-
-    def episode(key):
-        reset_key, key = jax.random.split(key)
-        obs, state = env.reset(reset_key, env_params)
-
-        def step(carry, step_key):
-            obs, state = carry
-            action = act(network, params, obs, preference, step_key, greedy)
-            next_obs, state, _, _, _ = env.step(step_key, state, action, env_params)
-            return (next_obs, state), (obs, action.astype(jnp.int32))
-
-        _, (observations, actions) = jax.lax.scan(
-            step, (obs, state), jax.random.split(key, horizon)
-        )
-        return observations, actions
-
-    return jax.vmap(episode)(keys)
+def _observation_and_action(env, env_params, step):
+    return step.observation, step.action.astype(jnp.int32)
 
 
 def record_demonstrations(
@@ -218,16 +199,15 @@ def record_demonstrations(
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     w = validate_preference(preference, policy.num_objectives)
     horizon = int(policy.env_params.max_steps) if horizon is None else int(horizon)
-    env_params = policy.env_params.replace(max_steps=jnp.asarray(horizon + 1, jnp.int32))
-    obs, actions = _record(
-        policy.network,
+    episodes = run_episodes(
+        Actor(policy.network, policy.params, greedy),
         policy.env,
-        horizon,
-        greedy,
-        policy.params,
-        env_params,
-        jnp.asarray(w),
+        policy.env_params,
+        Constant(jnp.asarray(w)),
         jax.random.split(key, num_episodes),
+        horizon,
+        _observation_and_action,
     )
+    obs, actions = episodes.steps
     actions = np.asarray(actions)
     return Demonstrations(policy.env_id, np.asarray(obs), actions, np.ones(actions.shape, bool), w)

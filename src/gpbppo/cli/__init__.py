@@ -10,12 +10,13 @@ from __future__ import annotations
 import sys
 
 from gpbppo.cli.parser import build_parser
-from gpbppo.scale.runner import TasksFailed
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from gpbppo.scale.runner import TasksFailed  # after parsing: --help needs none of it
+
     try:
         return args.func(args)
     except (ValueError, OSError, TasksFailed) as err:  # CheckpointError is a ValueError

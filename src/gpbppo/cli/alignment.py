@@ -7,15 +7,14 @@ import argparse
 import json
 from pathlib import Path
 
-from gpbppo.preferences import format_preference
+from gpbppo.cli.common import gathering_policy, nonnegative_int, positive_int
 
 
 def cmd_record(args: argparse.Namespace) -> int:
     import jax
 
     from gpbppo.alignment.demos import record_demonstrations, save_demonstrations
-    from gpbppo.cli.commands import gathering_policy
-    from gpbppo.preferences import parse_preference
+    from gpbppo.preferences import format_preference, parse_preference
 
     policy = gathering_policy(args.run, "gpbppo record")
     w = parse_preference(args.preference, policy.num_objectives)
@@ -33,7 +32,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 def cmd_infer(args: argparse.Namespace) -> int:
     from gpbppo.alignment.demos import load_demonstrations
     from gpbppo.alignment.infer import infer_preference, preference_error
-    from gpbppo.cli.commands import gathering_policy
+    from gpbppo.preferences import format_preference
 
     policy = gathering_policy(args.run, "gpbppo infer")
     demos = load_demonstrations(args.demos)
@@ -68,7 +67,7 @@ def cmd_align(args: argparse.Namespace) -> int:
     import jax
 
     from gpbppo.alignment.align import RULES, Front, align, describe_alignment, load_experts
-    from gpbppo.cli.commands import gathering_policy
+    from gpbppo.preferences import format_preference
 
     policy = gathering_policy(args.run, "gpbppo align")
     experts = load_experts(args.experts, policy)
@@ -104,7 +103,7 @@ def cmd_align(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parsers(sub, positive_int, seed) -> None:
+def add_parsers(sub) -> None:
     """Add ``record``, ``infer`` and ``align`` to the ``gpbppo`` subparsers."""
     r = sub.add_parser(
         "record",
@@ -115,7 +114,7 @@ def add_parsers(sub, positive_int, seed) -> None:
     r.add_argument("run", help="run directory or checkpoint file (GPB or standard PPO)")
     r.add_argument("--preference", required=True, help="preference such as 0.7,0.3")
     r.add_argument("--episodes", type=positive_int, default=10)
-    r.add_argument("--seed", type=seed, default=0)
+    r.add_argument("--seed", type=nonnegative_int, default=0)
     r.add_argument("--greedy", action="store_true", help="take the most likely action")
     r.add_argument("--out", required=True, help="demonstrations file (.npz or .json)")
     r.set_defaults(func=cmd_record)
@@ -157,6 +156,6 @@ def add_parsers(sub, positive_int, seed) -> None:
     )
     a.add_argument("--lookahead", type=positive_int, default=1, help="L for region scopes")
     a.add_argument("--rollouts", type=positive_int, default=5, help="M for region scopes")
-    a.add_argument("--seed", type=seed, default=0)
+    a.add_argument("--seed", type=nonnegative_int, default=0)
     a.add_argument("--json", default=None, metavar="FILE", help="also write the results here")
     a.set_defaults(func=cmd_align)

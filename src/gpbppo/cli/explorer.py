@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from gpbppo.cli.common import gathering_policy, positive_int
+
 
 def cmd_explore(args: argparse.Namespace) -> int:
     try:
@@ -15,7 +17,6 @@ def cmd_explore(args: argparse.Namespace) -> int:
             f"the explorer needs FastAPI and uvicorn ({err.name} is missing): "
             'pip install "gpbppo[explorer]"'
         ) from err
-    from gpbppo.cli.commands import gathering_policy
 
     policy = gathering_policy(args.run, "gpbppo explore")
     if args.front is None:
@@ -26,7 +27,8 @@ def cmd_explore(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parser(sub, positive_int) -> None:
+def add_parser(sub) -> None:
+    """Add ``explore`` to the ``gpbppo`` subparsers."""
     e = sub.add_parser(
         "explore",
         help="serve a local page to choose a preference and watch the agent",

@@ -1,11 +1,50 @@
-"""``gpbppo sweep`` and the backend options shared with ``gpbppo reproduce``."""
+"""``gpbppo sweep`` and the backend options shared with ``gpbppo reproduce``.
+
+A sweep's ``--grid FIELD=V1,V2`` and ``--set FIELD=VALUE`` read each value with the grammar of
+``gpbppo train --set`` (``cli.fields``).
+"""
 
 from __future__ import annotations
 
 import argparse
 
+from gpbppo.cli.common import HelpFormatter, nonnegative_int, positive_int
+from gpbppo.cli.fields import (
+    add_config_option,
+    config_field,
+    fields_epilog,
+    parse_overrides,
+    parse_value,
+    split_assignment,
+    split_values,
+)
 
-def add_backend_options(parser: argparse.ArgumentParser, positive_int) -> None:
+# config field -> its flag on `gpbppo sweep`; neither can be swept or given with --set
+SWEEP_FLAGS = {"env_id": "--env", "total_steps": "--steps"}
+# fields that `--grid` refuses: a sweep point is one config of GPB PPO or of one standard PPO
+NOT_SWEPT = {"preference"}
+
+
+def parse_grid(items: list[str] | None) -> dict[str, list]:
+    """``["learning_rate=1e-3,3e-4", "mlp_features=[64,64],[32]"]`` -> ``{"learning_rate":
+    [0.001, 0.0003], "mlp_features": [(64, 64), (32,)]}``; each value read as ``--set`` reads
+    it, refusals on one line."""
+    grid: dict[str, list] = {}
+    for item in items or []:
+        name, text = split_assignment(item, "--grid")
+        config_field(name, "--grid")
+        if name in SWEEP_FLAGS or name in NOT_SWEPT:
+            own = f" (give it with {SWEEP_FLAGS[name]})" if name in SWEEP_FLAGS else ""
+            raise ValueError(f"--grid {name}: {name} cannot be swept{own}")
+        if not text.strip():
+            raise ValueError(f"--grid takes FIELD=V1,V2,... with a config field, got {item!r}")
+        if name in grid:
+            raise ValueError(f"--grid {name}: {name} appears twice in --grid")
+        grid[name] = [parse_value(name, value, "--grid") for value in split_values(text)]
+    return grid
+
+
+def add_backend_options(parser: argparse.ArgumentParser) -> None:
     """``--backend``, ``--address``, resources per task and retries."""
     g = parser.add_argument_group("where the tasks run")
     g.add_argument(
@@ -43,15 +82,14 @@ def backend_from(args: argparse.Namespace):
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from gpbppo.scale.sweep import parse_grid, sweep
+    from gpbppo.scale.sweep import sweep
 
-    grid = parse_grid(args.grid or [])
-    base = parse_grid(args.set or [])
-    base = {k: v[0] for k, v in base.items()}
+    grid = parse_grid(args.grid)
+    base = parse_overrides(args.set, flags=SWEEP_FLAGS)
     backend = backend_from(args)
     summary = sweep(
-        args.env,
-        args.steps,
+        args.env_id,
+        args.total_steps,
         grid,
         args.seeds,
         args.out,
@@ -75,7 +113,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if summary["failed"] else 0
 
 
-def add_parser(sub, positive_int, seed) -> None:
+def add_parser(sub) -> None:
+    """Add ``sweep`` to the ``gpbppo`` subparsers."""
     s = sub.add_parser(
         "sweep",
         help="train and evaluate a grid of config values x seeds (Ray or in process)",
@@ -83,22 +122,30 @@ def add_parser(sub, positive_int, seed) -> None:
         "evaluate it at the selected preferences; each block of seeds is one task (one "
         "vmapped program), run on Ray (embedded by default) or in process. Finished tasks "
         "are skipped on a rerun; a task that fails after its retries is reported by name.",
+        epilog=fields_epilog(
+            set(SWEEP_FLAGS), "config fields for --grid FIELD=V1,V2,... and --set FIELD=VALUE:"
+        ),
+        formatter_class=HelpFormatter,
     )
-    s.add_argument("--env", default="gather-2obj")
-    s.add_argument("--steps", type=positive_int, default=500_000, help="steps per run")
+    add_config_option(s, "env_id", "--env")
+    add_config_option(s, "total_steps", "--steps", default=500_000, note="steps per run")
     s.add_argument(
         "--grid",
         action="append",
-        metavar="NAME=V1,V2",
-        help="a config field and its values (repeatable; the grid is their product)",
+        metavar="FIELD=V1,V2",
+        help="a config field and its values, e.g. --grid learning_rate=1e-3,3e-4 --grid "
+        "mlp_features=[64,64],[32] (repeatable; the grid is their product)",
     )
     s.add_argument(
-        "--set", action="append", metavar="NAME=V", help="a config value for every point"
+        "--set",
+        action="append",
+        metavar="FIELD=VALUE",
+        help="a config value for every point, e.g. --set conv_features=16x16 (repeatable)",
     )
-    s.add_argument("--seeds", type=seed, nargs="+", default=[0])
+    s.add_argument("--seeds", type=nonnegative_int, nargs="+", default=[0])
     s.add_argument("--seeds-per-task", type=positive_int, default=None)
     s.add_argument("--episodes", type=positive_int, default=200, help="per selected preference")
     s.add_argument("--out", required=True, help="sweep directory")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_backend_options(s, positive_int)
+    add_backend_options(s)
     s.set_defaults(func=cmd_sweep)

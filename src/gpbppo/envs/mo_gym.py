@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gpbppo.envs.kinds import UnknownEnvironment
+
 
 def _gymnasium():
     try:
@@ -50,12 +52,13 @@ class HostEnvSpec:
 
 
 def host_spec(env_id: str) -> HostEnvSpec:
-    """The spec of a registered MO-Gymnasium id; ``ValueError`` naming what does not fit."""
+    """The spec of a registered MO-Gymnasium id; ``ValueError`` naming what does not fit
+    (``UnknownEnvironment`` if Gymnasium has no such id)."""
     gymnasium, mo_gymnasium = _gymnasium()
     if env_id not in gymnasium.registry:
         close = difflib.get_close_matches(env_id, list(gymnasium.registry), n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ValueError(f"unknown environment id {env_id!r}{hint}")
+        raise UnknownEnvironment(f"unknown environment id {env_id!r}{hint}")
     env = mo_gymnasium.make(env_id)
     try:
         reward_space = getattr(env.unwrapped, "reward_space", None)

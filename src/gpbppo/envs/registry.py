@@ -5,15 +5,18 @@ The gathering variants' ids are versioned (``gather-2obj-v0``); the bare preset 
 data, so new layouts need no code. The JAX ports of MO-Gymnasium environments keep
 MO-Gymnasium's ids (``deep-sea-treasure-v0``, ``resource-gathering-v0``).
 
-``make_env(id, rollout)`` is what the trainer and the policy use: a JAX environment where there
-is one (rollout ``"auto"`` or ``"jax"``), else any MO-Gymnasium id as a ``HostEnvSpec`` (rollout
-``"host"``, stepped on the host, ``params`` None).
+``env_kind(id, rollout)`` says what an id is (``kinds.EnvKind``: stepped in JAX or on the host,
+a gathering grid or not) without building anything; ``load_env(id, rollout)`` is what the
+trainer and the policy build: the kind with the environment, a JAX one where there is one
+(rollout ``"auto"`` or ``"jax"``), else any MO-Gymnasium id as a ``HostEnvSpec`` (rollout
+``"host"``, stepped on the host).
 """
 
 from __future__ import annotations
 
 import difflib
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -22,6 +25,7 @@ from gpbppo.envs.deep_sea_treasure import DeepSeaTreasure
 from gpbppo.envs.gathering.env import GatheringEnv
 from gpbppo.envs.gathering.layouts import PRESETS, GatheringSpec, parse_regions, parse_walls
 from gpbppo.envs.gathering.types import EnvParams
+from gpbppo.envs.kinds import HOST, JAX, EnvKind, UnknownEnvironment
 from gpbppo.envs.resource_gathering import ResourceGathering
 
 VERSION = "v0"
@@ -31,26 +35,58 @@ ROLLOUTS = ("auto", "jax", "host")
 
 
 def registered_ids() -> list[str]:
-    """All versioned ids of the gathering variants (the environments of SPEC §1)."""
+    """All versioned ids of the gathering variants (the environments of docs/spec.md §1)."""
     return [f"{name}-{VERSION}" for name in PRESETS]
 
 
+def _preset_name(env_id: str) -> str:
+    """``"gather-2obj-v0"`` or ``"gather-2obj"`` -> ``"gather-2obj"`` (a key of ``PRESETS``
+    when ``env_id`` names a gathering variant)."""
+    return env_id[: -len(VERSION) - 1] if env_id.endswith(f"-{VERSION}") else env_id
+
+
+def _jax_ids() -> str:
+    return ", ".join(registered_ids() + list(PORTS))
+
+
+def env_kind(env_id: str, rollout: str = "auto") -> EnvKind:
+    """What ``env_id`` is when rolled out by ``rollout`` ("auto", "jax" or "host"), without
+    building it: JAX where the id has a JAX version (unless "host"), else host. ``ValueError``
+    for a rollout the id cannot have. An id that is neither a JAX environment nor a
+    MO-Gymnasium one is only found out by ``load_env``."""
+    if rollout not in ROLLOUTS:
+        raise ValueError(f"rollout must be one of {', '.join(ROLLOUTS)}, got {rollout!r}")
+    gathering = _preset_name(env_id) in PRESETS
+    if gathering and rollout == HOST:
+        raise ValueError(
+            f"{env_id} runs in JAX only; use gpbppo/{env_id} through gymnasium for the host"
+        )
+    has_jax = gathering or env_id in PORTS
+    if rollout == JAX and not has_jax:
+        raise ValueError(
+            f"{env_id} has no JAX version (JAX environments: {_jax_ids()}); use rollout "
+            "'host' or 'auto'"
+        )
+    return EnvKind(env_id, JAX if has_jax and rollout != HOST else HOST, gathering)
+
+
 def is_gathering(env_id: str) -> bool:
-    """Whether ``env_id`` names a gathering variant (alias or versioned)."""
-    name = env_id[: -len(VERSION) - 1] if env_id.endswith(f"-{VERSION}") else env_id
-    return name in PRESETS
+    """Whether ``env_id`` names a gathering variant (alias or versioned): ``env_kind``'s."""
+    return env_kind(env_id).gathering
 
 
 def canonical_id(env_id: str) -> str:
     """The versioned id for ``env_id`` (alias or versioned); ``ValueError`` if unknown."""
     if env_id in PORTS:
         return env_id
-    name = env_id[: -len(VERSION) - 1] if env_id.endswith(f"-{VERSION}") else env_id
+    name = _preset_name(env_id)
     if name not in PRESETS:
         known = registered_ids() + list(PORTS)
         close = difflib.get_close_matches(env_id, list(PRESETS) + known, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ValueError(f"unknown environment id {env_id!r}{hint} (known: {', '.join(known)})")
+        raise UnknownEnvironment(
+            f"unknown environment id {env_id!r}{hint} (known: {', '.join(known)})"
+        )
     return f"{name}-{VERSION}"
 
 
@@ -88,28 +124,11 @@ def make_from_spec(spec: GatheringSpec) -> tuple[GatheringEnv, EnvParams]:
             f"region map uses regions up to {num_regions - 1} but never region(s) {missing}: "
             "number the regions 0..R-1"
         )
-    prefs = np.asarray(spec.region_preferences, np.float32)
-    if spec.region_map:
-        if prefs.shape != (num_regions, spec.num_objectives):
-            raise ValueError(
-                f"region_preferences has shape {prefs.shape}, expected "
-                f"({num_regions}, {spec.num_objectives}): one preference per region"
-            )
-        bad = ~np.isfinite(prefs).all(1) | (prefs < 0).any(1) | (np.abs(prefs.sum(1) - 1) > 1e-6)
-        if bad.any():
-            r = int(np.argmax(bad))
-            raise ValueError(
-                f"region {r} preference {prefs[r].tolist()} is not on the simplex "
-                "(entries >= 0 summing to 1)"
-            )
-    else:
-        prefs = np.full((1, spec.num_objectives), 1.0 / spec.num_objectives, np.float32)
     env = GatheringEnv(spec.height, spec.width, spec.num_objectives, spec.items_per_objective)
     params = EnvParams(
         walls=jnp.asarray(walls),
         max_steps=jnp.asarray(spec.max_steps, jnp.int32),
         region_map=jnp.asarray(regions),
-        region_preferences=jnp.asarray(prefs),
     )
     return env, params
 
@@ -122,42 +141,61 @@ def make(env_id: str, **overrides):
             raise ValueError(f"{env_id} takes no overrides, got {', '.join(overrides)}")
         env = PORTS[env_id]()
         return env, env.default_params()
+    if "region_preferences" in overrides:
+        raise ValueError(
+            "region_preferences are scenario data, not environment parameters: pass them to "
+            "the region shift (gpbppo.evaluation.scenarios.region_shift_episodes(..., "
+            "region_preferences)); the presets' are scenarios.region_preferences(env_id)"
+        )
     spec = spec_of(env_id)
     if overrides:
         spec = replace(spec, **overrides)
     return make_from_spec(spec)
 
 
-def make_env(env_id: str, rollout: str = "auto"):
-    """``(env, params)`` for training or inference: a JAX environment (``rollout`` "auto" or
-    "jax") or a MO-Gymnasium one stepped on the host (``rollout`` "host", or "auto" for an id
-    with no JAX version): ``(HostEnvSpec, None)``."""
-    if rollout not in ROLLOUTS:
-        raise ValueError(f"rollout must be one of {', '.join(ROLLOUTS)}, got {rollout!r}")
-    if is_gathering(env_id) and rollout == "host":
-        raise ValueError(
-            f"{env_id} runs in JAX only; use gpbppo/{env_id} through gymnasium for the host"
-        )
-    if rollout != "host" and (env_id in PORTS or is_gathering(env_id)):
-        return make(env_id)
-    if rollout == "jax":
-        raise ValueError(
-            f"{env_id} has no JAX version (JAX environments: "
-            f"{', '.join(registered_ids() + list(PORTS))}); use rollout 'host' or 'auto'"
-        )
+@dataclass(frozen=True)
+class LoadedEnv:
+    """An environment built for training or inference, with its kind.
+
+    ``env``: the JAX environment (``kind.is_jax``; ``params`` its ``EnvParams``-like params)
+    or, for a host environment, the ``mo_gym.HostEnvSpec`` its vector envs are made from
+    (``params`` None: the host environments keep their own configuration).
+    """
+
+    kind: EnvKind
+    env: Any
+    params: Any
+
+    @property
+    def num_objectives(self) -> int:
+        return self.env.num_objectives
+
+
+def load_env(env_id: str, rollout: str = "auto") -> LoadedEnv:
+    """Build ``env_id`` for ``rollout`` (see ``env_kind``): ``make`` for a JAX environment,
+    ``mo_gym.host_spec`` for a MO-Gymnasium one. ``ValueError`` (``UnknownEnvironment`` for an
+    unknown id) naming what does not fit."""
+    kind = env_kind(env_id, rollout)
+    if kind.is_jax:
+        env, params = make(env_id)
+        return LoadedEnv(kind, env, params)
     try:
         from gpbppo.envs.mo_gym import host_spec
     except ImportError:
         raise ValueError(
-            f"{env_id!r} is not a JAX environment ({', '.join(registered_ids() + list(PORTS))})"
-            " and MO-Gymnasium is not installed: pip install 'gpbppo[gym]' for its ids"
+            f"{env_id!r} is not a JAX environment ({_jax_ids()}) and MO-Gymnasium is not "
+            "installed: pip install 'gpbppo[gym]' for its ids"
         ) from None
     try:
-        return host_spec(env_id), None
-    except ValueError as err:
-        if "unknown environment id" in str(err):
-            raise ValueError(
-                f"{err} (JAX environments: {', '.join(registered_ids() + list(PORTS))}; "
-                "or any MO-Gymnasium id)"
-            ) from None
-        raise
+        return LoadedEnv(kind, host_spec(env_id), None)
+    except UnknownEnvironment as err:
+        raise UnknownEnvironment(
+            f"{err} (JAX environments: {_jax_ids()}; or any MO-Gymnasium id)"
+        ) from None
+
+
+def make_env(env_id: str, rollout: str = "auto") -> tuple[Any, Any]:
+    """``(env, params)`` of ``load_env(env_id, rollout)``, for callers that only need the
+    environment (its shapes and number of objectives)."""
+    loaded = load_env(env_id, rollout)
+    return loaded.env, loaded.params

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from gpbppo.preferences import scalarize
+
 
 def pareto_mask(points: np.ndarray) -> np.ndarray:
     """``(N,)`` bool: the points not dominated by any other (duplicates are all kept)."""
@@ -32,10 +34,17 @@ def hypervolume(points: np.ndarray, reference: np.ndarray) -> float:
     return float(HV(ref_point=-reference)(-points[inside]))
 
 
-def expected_utility(points: np.ndarray, weights: np.ndarray) -> float:
-    """Mean over ``weights (W, K)`` of the best linear utility ``max_i w . p_i``."""
-    utilities = np.asarray(weights, float) @ np.asarray(points, float).T  # (W, N)
-    return float(utilities.max(1).mean())
+def expected_utility(points: np.ndarray, preferences: np.ndarray) -> float:
+    """Mean over ``preferences (W, K)`` of the best linear utility ``max_i w . p_i``
+    (MORL-Baselines' EUM)."""
+    points = np.asarray(points, float)  # (N, K)
+    preferences = np.asarray(preferences, float)  # (W, K)
+    # in blocks of preferences: (W, N, K) products over the 5151-point grid are 640 MB
+    best = [
+        scalarize(points[None, :, :], preferences[i : i + 256, None, :]).max(1)  # (256,)
+        for i in range(0, len(preferences), 256)
+    ]
+    return float(np.concatenate(best).mean())
 
 
 def sparsity(points: np.ndarray) -> float:

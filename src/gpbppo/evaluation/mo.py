@@ -1,12 +1,14 @@
 """MORL-Baselines' evaluation protocol on MO-Gymnasium environments, for any trained policy.
 
-The protocol (``morl_baselines.common.evaluation``): equally spaced weights on the simplex
-(pymoo's Riesz s-energy directions, seed 42), a few greedy episodes per weight on the
-MO-Gymnasium environment, the mean discounted vector return per weight as that weight's point
-of the front, then the hypervolume of the front above a reference point and the expected
-utility (EUM) over the same weights. ``evaluate_front`` runs it for a ``Policy`` with all
-weights stepped together (one batched forward per step); any agent with MORL-Baselines'
-``eval(obs, w)`` can be run through ``evaluate_agent`` the same way, one weight at a time.
+The protocol (``morl_baselines.common.evaluation``): equally spaced preferences on the simplex
+(MORL-Baselines' "equally spaced weights": pymoo's Riesz s-energy directions, seed 42), a few
+greedy episodes per preference on the MO-Gymnasium environment, the mean discounted vector
+return per preference as that preference's point of the front, then the hypervolume of the
+front above a reference point and the expected utility (EUM) over the same preferences.
+``evaluate_front`` runs it for a ``Policy`` with all preferences stepped together (one batched
+forward per step); any agent with MORL-Baselines' ``eval(obs, w)`` can be run through
+``evaluate_agent`` the same way, one preference at a time. The episodes are
+``evaluation.host_episodes``' loop.
 
 Where MO-Gymnasium knows the environment's Pareto front (``known_front``), the metrics are
 also reported as fractions of the front's own hypervolume and EUM: the ceiling.
@@ -18,8 +20,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from tqdm.auto import tqdm
 
+from gpbppo.evaluation.host_episodes import run_host_episodes
 from gpbppo.evaluation.metrics import cardinality, expected_utility, hypervolume
 
 # the reference points the comparison uses (below every achievable discounted return)
@@ -32,19 +34,24 @@ REFERENCE_POINTS = {
 
 
 @lru_cache
-def _energy_weights(num_objectives: int, count: int, seed: int) -> np.ndarray:
+def _energy_directions(num_objectives: int, count: int, seed: int) -> np.ndarray:
     from pymoo.util.ref_dirs import get_reference_directions
 
     return get_reference_directions("energy", num_objectives, count, seed=seed)
 
 
-def equally_spaced_weights(num_objectives: int, count: int, seed: int = 42) -> np.ndarray:
-    """``(count, K)`` weights spread evenly over the simplex, as MORL-Baselines draws them."""
+def equally_spaced_preferences(num_objectives: int, count: int, seed: int = 42) -> np.ndarray:
+    """``(count, K)`` preferences spread evenly over the simplex, as MORL-Baselines draws its
+    "equally spaced weights"."""
     if count < num_objectives:  # pymoo's energy method needs at least K points
         raise ValueError(
             f"count must be >= the number of objectives ({num_objectives}), got {count}"
         )
-    return np.array(_energy_weights(num_objectives, count, seed), np.float32)
+    return np.array(_energy_directions(num_objectives, count, seed), np.float32)
+
+
+# MORL-Baselines' name, used in the README and docs/mo-gymnasium.md
+equally_spaced_weights = equally_spaced_preferences
 
 
 # environments whose MO-Gymnasium ``pareto_front`` is an upper bound to compare against: only
@@ -73,43 +80,80 @@ def known_front(env_id: str, gamma: float) -> np.ndarray | None:
 
 @dataclass(frozen=True)
 class FrontEvaluation:
-    """Per-weight mean returns of a policy: ``weights``, ``returns`` and ``discounted`` are
-    ``(W, K)``; ``wall_s`` the seconds the episodes took."""
+    """Per-preference mean vector returns of a policy.
+
+    Attributes:
+        env_id: the MO-Gymnasium environment evaluated.
+        preferences: ``(W, K)`` the evaluated preferences.
+        objective_returns: ``(W, K)`` mean undiscounted sum of reward vectors per preference.
+        discounted_objective_returns: ``(W, K)`` mean ``sum_t gamma^t r_t``: the front.
+        gamma, episodes: the discount and the episodes per preference.
+        wall_s: the seconds the episodes took.
+    """
 
     env_id: str
-    weights: np.ndarray
-    returns: np.ndarray
-    discounted: np.ndarray
+    preferences: np.ndarray
+    objective_returns: np.ndarray
+    discounted_objective_returns: np.ndarray
     gamma: float
     episodes: int
     wall_s: float
 
+    # the names before issue 16's vocabulary, which the CLI, benchmarks and scripts still use
+    @property
+    def weights(self) -> np.ndarray:
+        """Alias of ``preferences``."""
+        return self.preferences
+
+    @property
+    def returns(self) -> np.ndarray:
+        """Alias of ``objective_returns``."""
+        return self.objective_returns
+
+    @property
+    def discounted(self) -> np.ndarray:
+        """Alias of ``discounted_objective_returns``."""
+        return self.discounted_objective_returns
+
     def metrics(
-        self, reference, front: np.ndarray | None = None, eum_weights: np.ndarray | None = None
+        self,
+        reference,
+        front: np.ndarray | None = None,
+        eum_preferences: np.ndarray | None = None,
     ) -> dict:
-        """Hypervolume above ``reference``, EUM over ``eum_weights`` (default: the evaluated
-        weights; MORL-Baselines uses 50 equally spaced ones) and cardinality of the discounted
-        front; with the known ``front``, HV and EUM also as fractions of the front's."""
+        """Hypervolume above ``reference``, EUM over ``eum_preferences`` (default: the
+        evaluated preferences; MORL-Baselines uses 50 equally spaced ones) and cardinality of
+        the discounted front; with the known ``front``, HV and EUM also as fractions of the
+        front's."""
         reference = np.asarray(reference, float)
-        eum_weights = self.weights if eum_weights is None else np.asarray(eum_weights, float)
+        eum_preferences = (
+            self.preferences if eum_preferences is None else np.asarray(eum_preferences, float)
+        )
+        points = self.discounted_objective_returns
         out = {
-            "eval/hypervolume": hypervolume(self.discounted, reference),
-            "eval/eum": expected_utility(self.discounted, eum_weights),
-            "eval/cardinality": cardinality(self.discounted),
+            "eval/hypervolume": hypervolume(points, reference),
+            "eval/eum": expected_utility(points, eum_preferences),
+            "eval/cardinality": cardinality(points),
         }
         if front is not None:
             out["front/hypervolume"] = hypervolume(front, reference)
-            out["front/eum"] = expected_utility(front, eum_weights)
+            out["front/eum"] = expected_utility(front, eum_preferences)
             out["eval/hypervolume_fraction"] = out["eval/hypervolume"] / out["front/hypervolume"]
             out["eval/eum_fraction"] = out["eval/eum"] / out["front/eum"]
         return out
 
 
-def _run_episodes(
-    act, env_id: str, weights: np.ndarray, episodes: int, gamma: float, seed: int, progress: bool
+def _evaluate_on_host(
+    act,
+    env_id: str,
+    preferences: np.ndarray,
+    episodes: int,
+    gamma: float,
+    seed: int,
+    progress: bool,
 ) -> FrontEvaluation:
-    """Mean undiscounted and discounted returns ``(W, K)`` of ``act(obs (W, D), weights (W,
-    K)) -> actions (W,)``: ``episodes`` rounds, every weight's env stepped together."""
+    """``act(obs (W, D), preferences (W, K)) -> actions (W,)`` for ``episodes`` rounds on
+    ``W`` copies of MO-Gymnasium's ``env_id``, every preference's copy stepped together."""
     import time
 
     from gpbppo.envs.mo_gym import HostVectorEnv, host_spec
@@ -119,31 +163,17 @@ def _run_episodes(
     # seeded here, and the caller's state restored at the end
     global_state = np.random.get_state()
     np.random.seed(seed)
-    spec = host_spec(env_id)
-    envs = HostVectorEnv(spec, len(weights))
-    total = np.zeros((len(weights), spec.num_objectives))
-    discounted = np.zeros_like(total)
+    envs = HostVectorEnv(host_spec(env_id), len(preferences))
     try:
-        obs, _ = envs.reset(seed=seed)
-        for _ in tqdm(range(episodes), desc="evaluate", disable=not progress, leave=False):
-            active = np.ones(len(weights), bool)
-            scale = np.ones(len(weights))
-            while active.any():
-                obs, reward, terminated, truncated, _ = envs.step(act(obs, weights))
-                total[active] += reward[active]
-                discounted[active] += scale[active, None] * reward[active]
-                scale *= gamma
-                active &= ~(terminated | truncated)
-            # envs that ended early are some steps into a new episode: restart them all
-            obs, _ = envs.reset()
+        returns = run_host_episodes(envs, act, preferences, episodes, gamma, seed, progress)
     finally:
         envs.close()
         np.random.set_state(global_state)
     return FrontEvaluation(
         env_id,
-        weights,
-        total / episodes,
-        discounted / episodes,
+        preferences,
+        returns.objective_returns,
+        returns.discounted_objective_returns,
         gamma,
         episodes,
         time.perf_counter() - start,
@@ -152,7 +182,7 @@ def _run_episodes(
 
 def evaluate_front(
     policy,
-    weights: np.ndarray,
+    preferences: np.ndarray,
     episodes: int = 5,
     gamma: float = 0.99,
     seed: int = 0,
@@ -160,22 +190,22 @@ def evaluate_front(
 ) -> FrontEvaluation:
     """MORL-Baselines' protocol for a ``Policy`` on its MO-Gymnasium environment (the JAX
     ports are evaluated on MO-Gymnasium's originals): greedy actions, ``episodes`` per
-    weight, discount ``gamma``."""
+    preference of ``preferences (W, K)``, discount ``gamma``."""
     import jax.numpy as jnp
 
-    weights = np.asarray(weights, np.float32)
-    policy.check_preference(weights)
+    preferences = np.asarray(preferences, np.float32)
+    policy.check_preference(preferences)  # once: the steps below reuse these preferences
 
     def act(obs, w):
-        return np.asarray(jnp.argmax(policy.logits(obs, w), axis=-1))
+        return np.asarray(jnp.argmax(policy.forward(obs, w)[0], axis=-1))
 
-    return _run_episodes(act, policy.env_id, weights, episodes, gamma, seed, progress)
+    return _evaluate_on_host(act, policy.env_id, preferences, episodes, gamma, seed, progress)
 
 
 def evaluate_agent(
     agent,
     env_id: str,
-    weights: np.ndarray,
+    preferences: np.ndarray,
     episodes: int = 5,
     gamma: float = 0.99,
     seed: int = 0,
@@ -187,19 +217,19 @@ def evaluate_agent(
     def act(obs, w):
         return np.array([agent.eval(o, wi) for o, wi in zip(obs, w, strict=True)])
 
-    weights = np.asarray(weights, np.float32)
-    return _run_episodes(act, env_id, weights, episodes, gamma, seed, progress)
+    preferences = np.asarray(preferences, np.float32)
+    return _evaluate_on_host(act, env_id, preferences, episodes, gamma, seed, progress)
 
 
 def reference_point(env_id: str) -> np.ndarray:
     """The hypervolume reference point for ``env_id``: ``REFERENCE_POINTS`` where stated, the
     origin for the gathering grids (rewards are counts), else the reward space's lower bound
     times the time limit (below any episode's return)."""
-    from gpbppo.envs.registry import is_gathering, make
+    from gpbppo.envs.registry import env_kind, make
 
     if env_id in REFERENCE_POINTS:
         return np.asarray(REFERENCE_POINTS[env_id], float)
-    if is_gathering(env_id):
+    if env_kind(env_id).gathering:
         return np.zeros(make(env_id)[0].num_objectives)
     import mo_gymnasium
 
@@ -212,16 +242,14 @@ def reference_point(env_id: str) -> np.ndarray:
         env.close()
 
 
-def training_metrics(policy, weights: np.ndarray, episodes: int, seed: int) -> dict:
+def training_metrics(policy, preferences: np.ndarray, episodes: int, seed: int) -> dict:
     """``eval/hypervolume``, ``eval/eum`` (and ``eval/cardinality``) of ``policy`` at
-    ``weights``, as logged during training: on the gathering grids the JAX evaluation's mean
-    objective rewards (the thesis' undiscounted protocol); on MO-Gymnasium environments
-    MORL-Baselines' protocol with the policy's own discount."""
-    from gpbppo.envs.registry import is_gathering
-
-    weights = np.asarray(weights, np.float32)
+    ``preferences (W, K)``, as logged during training: on the gathering grids the JAX
+    evaluation's mean objective rewards (the thesis' undiscounted protocol); on MO-Gymnasium
+    environments MORL-Baselines' protocol with the policy's own discount."""
+    preferences = np.asarray(preferences, np.float32)
     reference = reference_point(policy.env_id)
-    if is_gathering(policy.env_id):
+    if policy.env_kind.gathering:
         import time
 
         import jax
@@ -229,11 +257,23 @@ def training_metrics(policy, weights: np.ndarray, episodes: int, seed: int) -> d
         from gpbppo.evaluation.rollout import evaluate
 
         start = time.perf_counter()
-        results = evaluate(policy, weights, episodes, jax.random.PRNGKey(seed))
+        results = evaluate(policy, preferences, episodes, jax.random.PRNGKey(seed))
         points = results.objective_rewards.mean(1)  # undiscounted: the front is gamma 1
         front = FrontEvaluation(
-            policy.env_id, weights, points, points, 1.0, episodes, time.perf_counter() - start
+            policy.env_id, preferences, points, points, 1.0, episodes, time.perf_counter() - start
         )
         return front.metrics(reference)
-    front = evaluate_front(policy, weights, episodes, policy.gamma, seed, progress=False)
+    front = evaluate_front(policy, preferences, episodes, policy.gamma, seed, progress=False)
     return front.metrics(reference)
+
+
+def training_evaluation(count: int, episodes: int):
+    """The in-training evaluation ``training.train(..., evaluate=)`` takes: ``evaluate(policy,
+    seed) -> training_metrics(...)`` at ``count`` equally spaced preferences, ``episodes``
+    episodes each (``gpbppo train --eval-weights COUNT --eval-episodes EPISODES``)."""
+
+    def evaluate(policy, seed: int) -> dict:
+        preferences = equally_spaced_preferences(policy.num_objectives, count)
+        return training_metrics(policy, preferences, episodes, seed=seed)
+
+    return evaluate

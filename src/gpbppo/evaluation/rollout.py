@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from gpbppo.evaluation.scenarios import act
+from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
 from gpbppo.policy import Policy
-from gpbppo.preferences import validate_preference
+from gpbppo.preferences import scalarize, validate_preference
 
 
 @dataclass(frozen=True)
@@ -46,37 +45,6 @@ class EpisodeResults:
         return rows
 
 
-@partial(jax.jit, static_argnames=("network", "env", "horizon", "greedy"))
-def _episode_batch(network, env, horizon, greedy, net_params, env_params, key, index, preferences):
-    """Summed reward vectors ``(B, K)`` of episodes ``index (B,)`` at ``preferences (B, K)``.
-
-    A module-level jit keyed on the architecture (not on a closure) compiles once per network,
-    environment, horizon and batch shape, whatever policy's parameters are passed.
-    """
-    env_params = env_params.replace(max_steps=jnp.asarray(horizon, jnp.int32))
-
-    def episode(i, preference):
-        reset_key, key_i = jax.random.split(jax.random.fold_in(key, i))
-        obs, state = env.reset(reset_key, env_params)
-
-        def step(carry, step_key):
-            obs, state, total, alive = carry
-            action = act(network, net_params, obs, preference, step_key, greedy)
-            obs, state, reward, terminated, truncated = env.step(
-                step_key, state, action, env_params
-            )
-            # environments that terminate (the MO-Gymnasium ports) stop counting at the end
-            total = total + jnp.where(alive, reward, 0.0)
-            return (obs, state, total, alive & ~(terminated | truncated)), None
-
-        total = jnp.zeros((env.num_objectives,), jnp.float32)
-        carry = (obs, state, total, jnp.ones((), bool))
-        (_, _, total, _), _ = jax.lax.scan(step, carry, jax.random.split(key_i, horizon))
-        return total
-
-    return jax.vmap(episode)(index, preferences)
-
-
 def evaluate(
     policy: Policy,
     preferences,
@@ -96,7 +64,7 @@ def evaluate(
     do not depend on ``batch_size``. ``first_index``: the index of ``preferences[0]`` in a
     larger sweep split into blocks, so that a block's episodes are that sweep's episodes.
     """
-    if policy.env_params is None:
+    if not policy.env_kind.is_jax:
         raise ValueError(
             f"evaluate runs JAX environments; {policy.env_id} is stepped on the host: use "
             "gpbppo.evaluation.mo.evaluate_front (MORL-Baselines' protocol)"
@@ -109,18 +77,20 @@ def evaluate(
     horizon = int(policy.env_params.max_steps) if horizon is None else int(horizon)
     total = len(prefs) * num_episodes
 
+    actor = Actor(policy.network, policy.params, greedy)
+
     def run(index, preferences):
-        return _episode_batch(
-            policy.network,
+        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, index)
+        episodes = run_episodes(
+            actor,
             policy.env,
-            horizon,
-            greedy,
-            policy.params,
             policy.env_params,
-            key,
-            index,
-            preferences,
+            Constant(preferences),
+            keys,
+            horizon,
+            preference_axis=0,
         )
+        return episodes.objective_rewards
 
     flat_prefs = np.repeat(prefs, num_episodes, axis=0)
     batch_size = min(batch_size, total)
@@ -137,5 +107,5 @@ def evaluate(
             outputs.append(np.asarray(out)[: stop - start])
             bar.update(stop - start)
     rewards = np.concatenate(outputs).reshape(len(prefs), num_episodes, -1)
-    returns = (rewards * prefs[:, None, :]).sum(-1)
+    returns = scalarize(rewards, prefs[:, None, :])  # (P, E)
     return EpisodeResults(preferences=prefs, returns=returns, objective_rewards=rewards)

@@ -1,33 +1,36 @@
-"""Preferences that shift inside an episode (SPEC §4.4-4.5), as vmapped JAX programs.
+"""Preferences that shift inside an episode (docs/spec.md §4.4-4.5), as vmapped JAX programs.
 
 - ``time_shift``: the preference follows a schedule over time steps; standard PPO switches to
   the policy trained for the current preference (policies stacked along a leading axis).
-- ``region_shift``: each cell belongs to a region with its own preference; before every action
-  the agent simulates ``M`` look-ahead rollouts of ``L`` steps with its current policy and
-  preference, counts the regions visited at rollout steps ``0..L-1`` and acts under the
-  count-weighted mix of the regions' preferences.
+- ``region_shift``: each cell belongs to a region (the environment's ``region_map``) and each
+  region has its own preference (scenario data, ``region_preferences (R, K)``: the thesis'
+  presets are ``region_preferences(env_id)``); before every action the agent simulates ``M``
+  look-ahead rollouts of ``L`` steps with its current policy and preference, counts the regions
+  visited at rollout steps ``0..L-1`` and acts under the count-weighted mix of the regions'
+  preferences.
+
+Both run through the one episode runner, ``gpbppo.evaluation.episodes``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.envs.gathering import EnvParams, GatheringEnv
+from gpbppo.envs.gathering.layouts import REGION_PREFERENCES
+from gpbppo.envs.registry import VERSION, canonical_id
+from gpbppo.evaluation.episodes import Actor, Constant, Schedule, run_episodes, simulate
 from gpbppo.networks import ActorCritic
+from gpbppo.preferences import SIMPLEX_TOL, scalarize
+from gpbppo.struct import pytree_dataclass, static_field
 
-
-def act(network: ActorCritic, params, obs, preference, key, greedy: bool) -> jax.Array:
-    """One action for one observation ``(H, W, C)`` at ``preference (K,)``: sampled, or the
-    most likely with ``greedy``."""
-    logits, _ = network.apply(params, obs[None], preference[None])
-    if greedy:
-        return jnp.argmax(logits[0])
-    return jax.random.categorical(key, logits[0])
+# the look-ahead lengths L of the thesis' region shift (docs/spec.md §4.5)
+LOOKAHEADS = (1, 5, 10, 15)
 
 
 # ------------------------------------------------------------------------------ time shift
@@ -54,29 +57,8 @@ def draw_sequences(candidates: np.ndarray, length: int, count: int, seed: int) -
     return np.asarray(out, np.float32)
 
 
-@partial(jax.jit, static_argnames=("network", "env", "greedy"))
-def _time_shift_batch(network, env, greedy, params_stack, env_params, prefs, index, keys):
-    """Rewards ``(E, T, K)`` and actions ``(E, T)``; compiled once per architecture and shape."""
-    horizon = prefs.shape[0]
-    env_params = env_params.replace(max_steps=jnp.asarray(horizon + 1, jnp.int32))
-
-    def episode(key):
-        reset_key, key = jax.random.split(key)
-        obs, state = env.reset(reset_key, env_params)
-
-        def step(carry, inputs):
-            obs, state = carry
-            w, i, step_key = inputs
-            params = jax.tree.map(lambda p: p[i], params_stack)
-            action = act(network, params, obs, w, step_key, greedy)
-            obs, state, reward, _, _ = env.step(step_key, state, action, env_params)
-            return (obs, state), (reward, action)
-
-        keys = jax.random.split(key, horizon)
-        _, (rewards, actions) = jax.lax.scan(step, (obs, state), (prefs, index, keys))
-        return rewards, actions
-
-    return jax.vmap(episode)(keys)
+def _reward_and_action(env, env_params, step):
+    return step.reward, step.action
 
 
 def time_shift_rewards(
@@ -97,20 +79,52 @@ def time_shift_rewards(
     policy axis; a single GPB policy is a stack of one with index 0) and preference
     ``preferences[t]``. Episodes run ``T`` steps whatever the training horizon was.
     """
-    rewards, actions = _time_shift_batch(
-        network,
+    preferences = jnp.asarray(preferences, jnp.float32)
+    episodes = run_episodes(
+        Actor(network, params_stack, greedy, jnp.asarray(policy_index, jnp.int32)),
         env,
-        greedy,
-        params_stack,
         env_params,
-        jnp.asarray(preferences, jnp.float32),
-        jnp.asarray(policy_index, jnp.int32),
+        Schedule(preferences),
         jax.random.split(key, num_episodes),
+        preferences.shape[0],
+        _reward_and_action,
     )
+    rewards, actions = episodes.steps
     return np.asarray(rewards), np.asarray(actions)
 
 
 # ---------------------------------------------------------------------------- region shift
+def region_preferences(env_id: str) -> np.ndarray:
+    """The thesis' region preferences ``(R, K)`` float32 of a registered gathering environment
+    (region ``r`` favours objective ``r``, ``envs.gathering.layouts.REGION_PREFERENCES``)."""
+    name = canonical_id(env_id).removesuffix(f"-{VERSION}")
+    if name not in REGION_PREFERENCES:
+        raise ValueError(
+            f"{env_id} has no preset region preferences; pass region_preferences (R, K)"
+        )
+    return np.asarray(REGION_PREFERENCES[name], np.float32)
+
+
+def validate_region_preferences(preferences, region_map, num_objectives: int) -> np.ndarray:
+    """``preferences`` as ``(R, K)`` float32, one point of the simplex per region of
+    ``region_map (H, W)``; ``ValueError`` saying what is wrong otherwise."""
+    num_regions = int(np.asarray(region_map).max()) + 1
+    prefs = np.asarray(preferences, np.float32)
+    if prefs.shape != (num_regions, num_objectives):
+        raise ValueError(
+            f"region_preferences has shape {prefs.shape}, expected "
+            f"({num_regions}, {num_objectives}): one preference per region"
+        )
+    bad = ~np.isfinite(prefs).all(1) | (prefs < 0).any(1) | (np.abs(prefs.sum(1) - 1) > SIMPLEX_TOL)
+    if bad.any():
+        r = int(np.argmax(bad))
+        raise ValueError(
+            f"region {r} preference {prefs[r].tolist()} is not on the simplex "
+            "(entries >= 0 summing to 1)"
+        )
+    return prefs
+
+
 @dataclass(frozen=True)
 class RegionEpisodes:
     """Outcomes of region-shift episodes (``E`` episodes, ``T`` steps, ``R`` regions).
@@ -142,41 +156,92 @@ class RegionEpisodes:
         return np.where(present > 0, self.region_rewards.sum(0) / np.maximum(present, 1), np.nan)
 
 
+def _region_before(env, env_params, step):
+    return env.region_of(step.state, env_params)
+
+
 def lookahead_preference(
     network: ActorCritic,
     params,
     env: GatheringEnv,
     env_params: EnvParams,
+    region_preferences: jax.Array,
     state,
     preference: jax.Array,
     key: jax.Array,
     num_rollouts: int,
     length: int,
 ) -> jax.Array:
-    """The count-weighted mix of region preferences over ``num_rollouts`` simulated rollouts
-    of ``length`` steps from ``state`` (regions counted at rollout steps ``0..length-1``).
+    """The count-weighted mix of ``region_preferences (R, K)`` over ``num_rollouts`` simulated
+    rollouts of ``length`` steps from ``state`` (regions counted at rollout steps
+    ``0..length-1``), acting sampled at ``preference (K,)``.
 
     With ``length=1`` this is the preference of the agent's own region. ``(K,)``.
     """
-    num_regions = env_params.region_preferences.shape[0]
+    num_regions = region_preferences.shape[0]
+    actor = Actor(network, params, greedy=False)
 
     def rollout(key):
-        def sim_step(carry, step_key):
-            state = carry
-            region = env.region_of(state, env_params)
-            obs = env.observe(state, env_params)
-            action = act(network, params, obs, preference, step_key, greedy=False)
-            _, state, _, _, _ = env.step(step_key, state, action, env_params)
-            return state, region
-
         if length == 1:  # nothing to simulate: the region the agent stands in
             return env.region_of(state, env_params)[None]
-        _, regions = jax.lax.scan(sim_step, state, jax.random.split(key, length))
-        return regions  # (length,)
+        keys = jax.random.split(key, length)
+        return simulate(actor, env, env_params, Constant(preference), state, keys, _region_before)
 
     regions = jax.vmap(rollout)(jax.random.split(key, num_rollouts))  # (M, L)
     counts = jax.nn.one_hot(regions.reshape(-1), num_regions).sum(0)  # (R,)
-    return counts @ env_params.region_preferences / counts.sum()
+    return region_mix(counts, region_preferences)
+
+
+def region_mix(counts: jax.Array, region_preferences: jax.Array) -> jax.Array:
+    """The look-ahead's preference: the mean of ``region_preferences (R, K)`` weighted by the
+    visits ``counts (R,)`` the rollouts made to each region -> ``(K,)`` (the thesis' figure 5.4:
+    14 visits to a [1,0] region and 11 to a [0,1] one give [0.56, 0.44])."""
+    return counts @ region_preferences / counts.sum()
+
+
+@pytree_dataclass
+class Lookahead:
+    """The region shift's preference source: before each action, ``lookahead_preference`` from
+    the current state, simulating at the preference of the step before (``start`` at step 0).
+
+    Attributes:
+        region_preferences: ``(R, K)`` float32.
+        start: ``(K,)`` float32, the preference before the first step.
+        num_rollouts: ``M`` (static).
+        length: ``L`` (static).
+    """
+
+    region_preferences: jax.Array
+    start: jax.Array
+    num_rollouts: int = static_field()
+    length: int = static_field()
+    uses_key: ClassVar[bool] = True
+
+    def initial(self) -> jax.Array:
+        return self.start
+
+    def __call__(self, t, state, previous, key, actor, env, env_params) -> jax.Array:
+        return lookahead_preference(
+            actor.network,
+            actor.params,
+            env,
+            env_params,
+            self.region_preferences,
+            state,
+            previous,
+            key,
+            self.num_rollouts,
+            self.length,
+        )
+
+
+def _region_step(env, env_params, step):
+    return {
+        "reward": step.reward,
+        "preference": step.preference,
+        "region": env.region_of(step.next_state, env_params),  # a collect enters the item's cell
+        "previous_region": env.region_of(step.state, env_params),
+    }
 
 
 def region_shift_episodes(
@@ -184,6 +249,7 @@ def region_shift_episodes(
     params,
     env: GatheringEnv,
     env_params: EnvParams,
+    region_preferences,
     start_preference: np.ndarray,
     horizon: int,
     num_rollouts: int,
@@ -192,60 +258,42 @@ def region_shift_episodes(
     key: jax.Array,
     greedy: bool = False,
 ) -> RegionEpisodes:
-    """Run region-shift episodes with ``M = num_rollouts`` look-ahead rollouts of ``L = length``."""
+    """Run region-shift episodes with ``M = num_rollouts`` look-ahead rollouts of ``L = length``
+    over the regions of ``env_params.region_map`` with ``region_preferences (R, K)``."""
     if length < 1 or num_rollouts < 1:
         raise ValueError(f"look-ahead needs L >= 1 and M >= 1, got L={length}, M={num_rollouts}")
-    env_params = env_params.replace(max_steps=jnp.asarray(horizon + 1, jnp.int32))
-    num_regions = env_params.region_preferences.shape[0]
-    kinds = jnp.arange(1, env.num_objectives + 1)
-
-    def episode(key):
-        reset_key, key = jax.random.split(key)
-        obs, state = env.reset(reset_key, env_params)
-        region_onehot = jax.nn.one_hot(env_params.region_map, num_regions)  # (H, W, R)
-        item_onehot = (state.items[..., None] == kinds).astype(jnp.float32)  # (H, W, K)
-        initial = jnp.einsum("hwr,hwk->rk", region_onehot, item_onehot)
-
-        def step(carry, step_key):
-            state, preference = carry
-            look_key, act_key = jax.random.split(step_key)
-            preference = lookahead_preference(
-                network,
-                params,
-                env,
-                env_params,
-                state,
-                preference,
-                look_key,
-                num_rollouts,
-                length,
-            )
-            obs = env.observe(state, env_params)
-            action = act(network, params, obs, preference, act_key, greedy)
-            old_region = env.region_of(state, env_params)
-            _, state, reward, _, _ = env.step(act_key, state, action, env_params)
-            region = env.region_of(state, env_params)  # a collect steps into the item's cell
-            weight = env_params.region_preferences[region]
-            out = {
-                "reward": reward,
-                "region_reward": jax.nn.one_hot(region, num_regions)[:, None] * reward,
-                "return": weight @ reward,
-                "transition": (region != old_region).astype(jnp.int32),
-                "preference": preference,
-            }
-            return (state, preference), out
-
-        start = jnp.asarray(start_preference, jnp.float32)
-        _, out = jax.lax.scan(step, (state, start), jax.random.split(key, horizon))
-        return out, initial
-
-    out, initial = jax.jit(jax.vmap(episode))(jax.random.split(key, num_episodes))
-    out = jax.device_get(out)
+    region_prefs = validate_region_preferences(
+        region_preferences, env_params.region_map, env.num_objectives
+    )
+    source = Lookahead(
+        jnp.asarray(region_prefs),
+        jnp.asarray(start_preference, jnp.float32),
+        num_rollouts,
+        length,
+    )
+    episodes = run_episodes(
+        Actor(network, params, greedy),
+        env,
+        env_params,
+        source,
+        jax.random.split(key, num_episodes),
+        horizon,
+        _region_step,
+    )
+    steps = jax.device_get(episodes.steps)
+    rewards = np.asarray(steps["reward"])  # (E, T, K)
+    region = np.asarray(steps["region"])  # (E, T)
+    region_onehot = np.eye(len(region_prefs), dtype=np.float32)[region]  # (E, T, R)
+    # the return weights each item by the preference of the region where it was collected
+    weighted = scalarize(rewards, region_prefs[region])  # (E, T)
+    map_onehot = np.eye(len(region_prefs), dtype=np.float32)[np.asarray(env_params.region_map)]
+    kinds = np.arange(1, env.num_objectives + 1)
+    items = np.asarray(episodes.initial.items)[..., None] == kinds  # (E, H, W, K)
     return RegionEpisodes(
-        rewards=np.asarray(out["reward"]),
-        region_rewards=np.asarray(out["region_reward"]).sum(1),
-        initial_items=np.asarray(initial),
-        returns=np.asarray(out["return"]).sum(1),
-        transitions=np.asarray(out["transition"]).sum(1),
-        preferences=np.asarray(out["preference"]),
+        rewards=rewards,
+        region_rewards=(region_onehot[..., None] * rewards[..., None, :]).sum(1),
+        initial_items=np.einsum("hwr,ehwk->erk", map_onehot, items.astype(np.float32)),
+        returns=weighted.sum(1),
+        transitions=(region != np.asarray(steps["previous_region"])).astype(np.int32).sum(1),
+        preferences=np.asarray(steps["preference"]),
     )

@@ -22,9 +22,9 @@ from gpbppo.alignment.infer import (
     summarise,
 )
 from gpbppo.evaluation.rollout import evaluate
-from gpbppo.experiments.results import write_csv, write_json
 from gpbppo.policy import Policy
-from gpbppo.preferences import SELECTED_PREFERENCES, simplex_grid
+from gpbppo.preferences import SELECTED_PREFERENCES, scalarize, simplex_grid
+from gpbppo.results_io import write_csv, write_json
 
 DEMO_COUNTS = (1, 2, 5, 10, 50)
 
@@ -42,7 +42,8 @@ def _add_utility_ratios(
     for row, (w, found) in zip(rows, estimates, strict=True):
         truth, got = at[start], at[start + 1 : start + 1 + len(found)]
         start += 1 + len(found)
-        row["utility_ratio"] = float((got @ w).mean() / (truth @ w)) if truth @ w > 0 else None
+        own, best = scalarize(got, w), scalarize(truth, w)  # (blocks,), ()
+        row["utility_ratio"] = float(own.mean() / best) if best > 0 else None
 
 
 def inference(

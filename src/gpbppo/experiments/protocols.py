@@ -1,4 +1,4 @@
-"""The five evaluation protocols of SPEC §4, each a function that writes results files.
+"""The five evaluation protocols of docs/spec.md §4, each a function that writes results files.
 
 Every function takes trained ``Policy`` objects, evaluates them in batched JAX programs, and
 writes ``<out>/<protocol>.csv`` (one row per preference / model / step) plus
@@ -17,18 +17,20 @@ import numpy as np
 from gpbppo.evaluation.metrics import cardinality, expected_utility, hypervolume, sparsity
 from gpbppo.evaluation.rollout import EpisodeResults, evaluate
 from gpbppo.evaluation.scenarios import (
+    LOOKAHEADS,
     draw_sequences,
+    region_preferences,
     region_shift_episodes,
     shift_schedule,
     time_shift_rewards,
 )
 from gpbppo.evaluation.stats import describe, paired_comparisons
-from gpbppo.experiments.results import write_csv, write_json
 from gpbppo.policy import Policy
-from gpbppo.preferences import SELECTED_PREFERENCES, evaluation_grid
+from gpbppo.preferences import SELECTED_PREFERENCES, evaluation_grid, scalarize
 from gpbppo.reference import ceiling
+from gpbppo.results_io import write_csv, write_json
 
-# SPEC §4.4 / §4.5 settings per number of objectives
+# docs/spec.md §4.4 / §4.5 settings per number of objectives
 TIME_SHIFT = {
     2: {"periods": (15, 10, 6), "horizon": 30},
     3: {"periods": (20, 10, 8), "horizon": 40},
@@ -37,7 +39,6 @@ REGION_SHIFT = {
     2: {"horizon": 30, "start": (0.5, 0.5)},
     3: {"horizon": 40, "start": (0.33, 0.33, 0.34)},
 }
-LOOKAHEADS = (1, 5, 10, 15)
 
 
 def _key(preference) -> tuple[float, ...]:
@@ -241,7 +242,7 @@ def time_shift(
                     jax.random.PRNGKey(seed + s),
                 )
                 mean_rewards = rewards.mean(0)  # (T, K)
-                returns = (rewards * prefs[None]).sum(-1)  # (E, T)
+                returns = scalarize(rewards, prefs[None])  # (E, T)
                 cum_obj = np.cumsum(mean_rewards, 0)
                 cum_ret = np.cumsum(returns, 1)
                 for t in range(horizon):
@@ -284,7 +285,7 @@ def region_shift(
     episodes: int = 200,
     seed: int = 0,
 ) -> list[dict]:
-    """Region preferences with ``M`` look-ahead rollouts of ``L`` steps (SPEC §4.5)."""
+    """Region preferences with ``M`` look-ahead rollouts of ``L`` steps (docs/spec.md §4.5)."""
     k = policy.num_objectives
     setting = REGION_SHIFT[k]
     rows = []
@@ -294,6 +295,7 @@ def region_shift(
             policy.params,
             policy.env,
             policy.env_params,
+            region_preferences(policy.env_id),
             np.asarray(setting["start"], np.float32),
             setting["horizon"],
             num_rollouts,

@@ -7,17 +7,15 @@ import platform
 import time
 from pathlib import Path
 
-from gpbppo import __version__, plots
-from gpbppo.experiments.results import read_csv, read_json, vector
+from gpbppo import plots
+from gpbppo._version import __version__
+from gpbppo.preferences import format_preference
 from gpbppo.reference import (
     THESIS_DISTINCT_PREFERENCES,
     THESIS_GRANULARITY,
     thesis_gpb,
 )
-
-
-def _fmt_pref(p) -> str:
-    return "[" + ", ".join(f"{v:g}" for v in p) + "]"
+from gpbppo.results_io import read_csv, read_json, vector
 
 
 def _num(v, digits=2) -> str:
@@ -41,7 +39,7 @@ def compare_table(results: Path, env_id: str) -> list[str]:
         gpb, ppo = methods.get("gpb"), methods.get("ppo")
         thesis = thesis_gpb(env_id, pref)
         lines.append(
-            f"| {_fmt_pref(pref)} | {_num(gpb.get('ceiling'))} | "
+            f"| {format_preference(pref)} | {_num(gpb.get('ceiling'))} | "
             f"{_num(thesis[0]) if thesis else '–'} | {_num(thesis[1]) if thesis else '–'} | "
             + (f"{_num(ppo['return_mean'])} ± {_num(ppo['return_std'])}" if ppo else "–")
             + f" | {_num(gpb['return_mean'])} ± {_num(gpb['return_std'])} | "
@@ -157,12 +155,12 @@ def _region_shift_section(results: Path) -> list[str]:
     for r in rows:
         cells = [
             f"{int(r['L'])}",
-            _fmt_pref([round(v, 2) for v in vector(r, "objective")]),
+            format_preference([round(v, 2) for v in vector(r, "objective")]),
             f"{r['return_mean']:.2f} ± {r['return_std']:.2f}",
         ]
         for reg in regions:
-            cells.append(_fmt_pref([round(v, 2) for v in vector(r, f"{reg}_objective")]))
-            cells.append(_fmt_pref([round(v, 2) for v in vector(r, f"{reg}_ratio")]))
+            cells.append(format_preference([round(v, 2) for v in vector(r, f"{reg}_objective")]))
+            cells.append(format_preference([round(v, 2) for v in vector(r, f"{reg}_ratio")]))
         thesis_d = THESIS_DISTINCT_PREFERENCES.get(int(r["L"])) if k == 2 else None
         cells += [
             f"{r['transitions']:.1f}",
@@ -192,9 +190,8 @@ def inference_table(results: Path) -> list[str]:
                 f"{groups[key][n]['error_mean']:.3f} ± {groups[key][n]['error_se']:.3f}"
                 for n in counts
             ]
-            lines.append(
-                f"| {names.get(source, source)} | {_fmt_pref(key[1])} | " + " | ".join(cells) + " |"
-            )
+            name, pref = names.get(source, source), format_preference(key[1])
+            lines.append(f"| {name} | {pref} | " + " | ".join(cells) + " |")
         means = [sum(groups[key][n]["error_mean"] for key in keys) / len(keys) for n in counts]
         lines.append(
             f"| **{names.get(source, source)}** | **mean** | "
@@ -253,7 +250,7 @@ def write_report(out: Path, title: str, env_id: str, notes: list[str]) -> Path:
         f"- gpbppo {__version__}, {time.strftime('%Y-%m-%d')}, machine: {machine()}",
         *[f"- {n}" for n in notes],
         "- Returns are undiscounted sums of `w . r_t`, mean ± std over episodes, actions "
-        "sampled from the policy. The ceiling is the exact upper bound of SPEC §5.",
+        "sampled from the policy. The ceiling is the exact upper bound of docs/spec.md §5.",
         "",
     ]
     sections = [

@@ -8,13 +8,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from gpbppo.envs.registry import make
+from gpbppo.envs.registry import spec_of
 from gpbppo.experiments import protocols
 from gpbppo.experiments.report import write_report
-from gpbppo.experiments.results import read_json, write_json
 from gpbppo.policy import load_policy
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.preferences import SAMPLINGS, SELECTED_PREFERENCES, evaluation_grid
+from gpbppo.results_io import read_json, write_json
 from gpbppo.scale import study
 from gpbppo.scale.runner import LocalBackend, Task, run_tasks
 
@@ -39,7 +39,7 @@ BUDGETS = {
         "exp1": Budget(250_000, 60_000, 1e-3, 50, 1000, 100),
         "exp2": Budget(250_000, 60_000, 1e-3, 5, 500, 50),
     },
-    # the thesis' Table A.1 budget and SPEC §4 episode counts
+    # the thesis' Table A.1 budget and docs/spec.md §4 episode counts
     "full": {
         "exp1": Budget(9_000_000, 9_000_000, 3e-4, 100, 1000, 200),
         "exp2": Budget(9_000_000, 9_000_000, 3e-4, 100, 1000, 200),
@@ -117,7 +117,7 @@ def reproduce(
                 (study.final_checkpoint(run, config),),
             )
         )
-    k = make(env_id)[0].num_objectives
+    k = spec_of(env_id).num_objectives
     prefs = SELECTED_PREFERENCES[k]
     ppo_config = PPOConfig(
         env_id=env_id, total_steps=b.ppo_steps, learning_rate=b.learning_rate, preference=prefs[0]

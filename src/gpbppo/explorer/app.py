@@ -30,16 +30,16 @@ from starlette.concurrency import run_in_threadpool
 
 from gpbppo.envs.registry import spec_of
 from gpbppo.evaluation.rollout import evaluate
-from gpbppo.experiments.results import columns, read_csv
+from gpbppo.evaluation.scenarios import LOOKAHEADS, region_preferences
 from gpbppo.explorer import episodes
 from gpbppo.policy import Policy
 from gpbppo.preferences import SELECTED_PREFERENCES, simplex_grid, validate_preference
 from gpbppo.reference import ceiling
+from gpbppo.results_io import columns, read_csv
 
 STATIC = Path(__file__).parent / "static"
 MAX_BODY_BYTES = 16_384
 MAX_SEED = 2**31 - 1
-LOOKAHEADS = (1, 5, 10, 15)
 
 
 class _Request(BaseModel):
@@ -123,7 +123,7 @@ def create_app(policy: Policy, run: str, front_file: str | Path | None = None) -
         "horizon": int(params.max_steps),
         "walls": np.asarray(params.walls).astype(int).tolist(),
         "region_map": np.asarray(params.region_map).tolist(),
-        "region_preferences": np.asarray(params.region_preferences).tolist(),
+        "region_preferences": region_preferences(policy.env_id).tolist(),
         "selected_preferences": [list(p) for p in SELECTED_PREFERENCES[env.num_objectives]],
         "lookaheads": list(LOOKAHEADS),
         "ceilings": {

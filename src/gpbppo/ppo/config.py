@@ -9,6 +9,20 @@ from gpbppo.envs.registry import ROLLOUTS
 from gpbppo.preferences import SAMPLINGS, validate_preference
 
 VALUE_LOSSES = ("vector", "scalar")
+# the preference modes (``PPOConfig.preference_mode``): GPB PPO samples, standard PPO fixes
+SAMPLED = "sampled"
+FIXED = "fixed"
+# the integer fields that must be >= 1 (the command line refuses others when parsing them)
+POSITIVE_INTS = (
+    "total_steps",
+    "num_envs",
+    "num_steps",
+    "num_epochs",
+    "num_minibatches",
+    "resample_every",
+    "trunk_features",
+    "head_features",
+)
 
 
 @dataclass(frozen=True)
@@ -16,7 +30,8 @@ class PPOConfig:
     """Hyperparameters of GPB PPO (and of standard PPO, which fixes ``preference``)."""
 
     env_id: str = "gather-2obj"
-    """A JAX environment id (``gpbppo.make``) or any MO-Gymnasium id (see ``rollout``)."""
+    """Environment id: gather-2obj, gather-3obj, deep-sea-treasure-v0, resource-gathering-v0
+    (JAX, ``gpbppo.make``), or any other MO-Gymnasium id such as four-room-v0 (see ``rollout``)."""
     rollout: str = "auto"
     """Where the rollout runs: "jax" (compiled with the update; the library's environments),
     "host" (MO-Gymnasium vector environments stepped in Python, feeding the same learner), or
@@ -36,11 +51,17 @@ class PPOConfig:
     anneal_lr: bool = True
     """Decay the learning rate linearly to 0 over training."""
     gamma: float = 0.995
+    """Discount factor of every objective's return, in [0, 1]."""
     gae_lambda: float = 0.98
+    """GAE's lambda: 0 is one-step TD, 1 the Monte Carlo return; in [0, 1]."""
     clip_eps: float = 0.1
+    """PPO's clipping range: the probability ratio is clipped to [1 - eps, 1 + eps]."""
     ent_coef: float = 0.01
+    """Weight of the policy's entropy bonus in the loss."""
     vf_coef: float = 0.5
+    """Weight of the value loss in the loss."""
     max_grad_norm: float = 0.5
+    """Gradients are clipped to this global norm before each Adam step."""
     sampling: str = "float"
     """Training preference distribution: "float" (Dirichlet(1)), "0.05" or "0.1" (simplex grids)."""
     preference: tuple[float, ...] | None = None
@@ -53,9 +74,13 @@ class PPOConfig:
     normalize_rewards: bool = False
     """Divide reward vectors by a running std of the discounted scalarised return."""
     normalize_advantages: bool = True
+    """Normalise the scalarised advantages of each minibatch to zero mean and unit std."""
     conv_features: tuple[int, ...] = (32, 32)
+    """Channels of each 3x3 conv layer of the grid trunk (gathering environments)."""
     trunk_features: int = 128
+    """Width of the dense layer after the conv trunk."""
     head_features: int = 128
+    """Hidden width of the actor and critic heads (2 dense layers each)."""
     mlp_features: tuple[int, ...] = (128, 128)
     """Dense trunk widths for vector observations (MO-Gymnasium environments)."""
 
@@ -73,8 +98,17 @@ class PPOConfig:
         return self.total_steps // self.batch_size
 
     @property
+    def preference_mode(self) -> str:
+        """``"fixed"`` (standard PPO: every environment trains at ``preference``) or
+        ``"sampled"`` (GPB PPO: each environment draws its own from ``sampling``).
+
+        Derived from whether ``preference`` is set rather than stored, so run.json files of
+        either mode (``preference`` null or a list) load as they are."""
+        return SAMPLED if self.preference is None else FIXED
+
+    @property
     def is_standard_ppo(self) -> bool:
-        return self.preference is not None
+        return self.preference_mode == FIXED
 
     def replace(self, **changes) -> PPOConfig:
         return dataclasses.replace(self, **changes)
@@ -82,17 +116,7 @@ class PPOConfig:
     # ------------------------------------------------------------- validation
     def validate(self, num_objectives: int | None = None) -> PPOConfig:
         """Check every field; raise ``ValueError`` naming the field, value and expectation."""
-        positive_ints = (
-            "total_steps",
-            "num_envs",
-            "num_steps",
-            "num_epochs",
-            "num_minibatches",
-            "resample_every",
-            "trunk_features",
-            "head_features",
-        )
-        for name in positive_ints:
+        for name in POSITIVE_INTS:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"config.{name} must be a positive integer, got {value!r}")
@@ -162,4 +186,4 @@ class PPOConfig:
         return cls(**data)
 
 
-__all__ = ["PPOConfig", "VALUE_LOSSES"]
+__all__ = ["FIXED", "POSITIVE_INTS", "PPOConfig", "SAMPLED", "VALUE_LOSSES"]

@@ -1,6 +1,7 @@
 """The host-side rollout path: MO-Gymnasium vector environments feeding the same learner.
 
-``HostPPO`` is ``PPO`` whose envs live in Python (``envs.mo_gym.HostVectorEnv``). Each rollout
+``HostPPO`` is ``PPO`` whose envs live in Python (``envs.mo_gym.HostVectorEnv``), the trainer
+``ppo.factory.make_trainer`` builds for an environment of kind "host". Each rollout
 step is one compiled ``act`` (the shared ``policy_step``, plus the previous step's ``record``),
 then the envs' step on the host; the rollout's ``batch`` and ``learn`` are the same compiled
 functions the JAX path runs. So GPB PPO and standard PPO, preference sampling and resampling,
@@ -15,12 +16,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpbppo.envs.kinds import HOST
 from gpbppo.envs.mo_gym import HostVectorEnv
 from gpbppo.ppo.train import PPO, RunnerState, Transition
 
@@ -30,6 +32,8 @@ class HostPPO(PPO):
     """``PPO`` over ``config.num_envs`` MO-Gymnasium envs stepped on the host."""
 
     _live: dict = field(default_factory=dict, repr=False)  # the vector env, once created
+
+    rollout: ClassVar[str] = HOST
 
     def init_envs(self, key: jax.Array) -> tuple[jax.Array, Any]:
         """Placeholder observations: the host envs are reset when ``run`` first needs them."""

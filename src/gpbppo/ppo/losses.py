@@ -5,6 +5,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+# ``w . x`` over the last axis, for the loss and the trainer: the package's one scalarisation
+from gpbppo.preferences import scalarize as scalarize
+
 
 def gae(
     rewards: jax.Array,
@@ -59,8 +62,3 @@ def clipped_surrogate(
 def normalize(x: jax.Array, eps: float = 1e-8) -> jax.Array:
     """Zero-mean, unit-std over all entries."""
     return (x - x.mean()) / (x.std() + eps)
-
-
-def scalarize(vector: jax.Array, preference: jax.Array) -> jax.Array:
-    """``w . x`` over the last axis: ``(..., K), (..., K) -> (...)``."""
-    return jnp.sum(vector * preference, axis=-1)

@@ -4,28 +4,31 @@ An update is ``collect`` (roll out ``num_steps`` steps of ``num_envs`` envs: ``p
 the envs' step, ``record``), ``batch`` (GAE on the rollout) and ``learn`` (the PPO epochs).
 Here the rollout is compiled with the rest; ``ppo.host.HostPPO`` steps MO-Gymnasium envs on
 the host between the same ``policy_step`` and ``record`` and feeds the same ``batch`` and
-``learn``.
+``learn``. ``ppo.factory.make_trainer(config)`` picks the one the environment's kind needs.
 
-One code path serves GPB PPO (each environment samples its preference, resampled every
-``resample_every`` episodes) and standard PPO (``config.preference`` fixed for every env).
-The loop over updates is split in chunks (``PPO.run``) so the host can report progress and
-save checkpoints between them; ``jax.vmap`` over ``RunnerState`` trains many runs at once.
+One code path serves both preference modes (``config.preference_mode``): "sampled", GPB PPO
+(each environment samples its preference, resampled every ``resample_every`` episodes), and
+"fixed", standard PPO (``config.preference`` for every env, held in ``RunnerState.preference``
+from ``init`` on). The loop over updates is split in chunks (``PPO.run``) so the host can
+report progress and save checkpoints between them; ``jax.vmap`` over ``RunnerState`` trains
+many runs at once.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gpbppo.envs.registry import make_env
-from gpbppo.networks import ActorCritic, MLPActorCritic, init_params
-from gpbppo.ppo.config import PPOConfig
+from gpbppo.envs.kinds import JAX
+from gpbppo.envs.registry import env_kind, load_env
+from gpbppo.networks import ActorCritic, MLPActorCritic, init_params, make_network
+from gpbppo.ppo.config import FIXED, PPOConfig
 from gpbppo.ppo.losses import clipped_surrogate, gae, normalize, scalarize
 from gpbppo.preferences import make_sampler, validate_preference
 from gpbppo.struct import pytree_dataclass
@@ -43,14 +46,18 @@ class RewardStats:
 
 @pytree_dataclass
 class RunnerState:
-    """Everything one training run carries from update to update."""
+    """Everything one training run carries from update to update.
+
+    Checkpoints of earlier versions also hold ``fixed_preference`` (standard PPO's preference,
+    a 1/K placeholder for GPB PPO): a fixed preference is ``preference``'s rows, so the field
+    is gone and loading such a checkpoint ignores that array.
+    """
 
     params: dict
     opt_state: optax.OptState
     env_state: Any  # the JAX envs' states, batched over (num_envs,); None on the host path
     obs: jax.Array  # (num_envs, *observation_shape)
-    preference: jax.Array  # (num_envs, K)
-    fixed_preference: jax.Array  # (K,) standard PPO's preference; unused when sampling
+    preference: jax.Array  # (num_envs, K); in the "fixed" mode every row is the preference
     episodes_since_resample: jax.Array  # (num_envs,) int32
     episode_return: jax.Array  # (num_envs,) scalarised return of the running episode
     episode_rewards: jax.Array  # (num_envs, K) objective rewards of the running episode
@@ -98,47 +105,37 @@ METRIC_NAMES = (
 )
 
 
-def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
-    """The CNN actor-critic for grid observations ``(H, W, C)``, the MLP one for vector
-    observations ``(D,)`` (whose bounds ``env.observation_low/high`` scale the input)."""
-    if len(env.observation_shape) == 1:
-        return MLPActorCritic(
-            num_actions=env.num_actions,
-            num_objectives=env.num_objectives,
-            observation_low=tuple(float(v) for v in env.observation_low),
-            observation_high=tuple(float(v) for v in env.observation_high),
-            mlp_features=tuple(config.mlp_features),
-            head_features=config.head_features,
-        )
-    return ActorCritic(
-        num_actions=env.num_actions,
-        num_objectives=env.num_objectives,
-        conv_features=tuple(config.conv_features),
-        trunk_features=config.trunk_features,
-        head_features=config.head_features,
-    )
-
-
 @dataclass(frozen=True, eq=False)
 class PPO:
-    """The trainer for one configuration; its methods are pure functions of JAX values."""
+    """The trainer for one configuration; its methods are pure functions of JAX values.
+
+    Building one validates ``config`` against the environment (the number of objectives of a
+    fixed preference included): the trainer's one check of its inputs.
+    """
 
     config: PPOConfig
     env: Any  # a JAX environment (``AutoReset``) or, for ``HostPPO``, a ``HostEnvSpec``
     env_params: Any  # the JAX environment's params; None on the host path
     network: ActorCritic | MLPActorCritic
 
+    rollout: ClassVar[str] = JAX  # the environment kind (``EnvKind.rollout``) this class steps
+
+    def __post_init__(self):
+        self.config.validate(self.env.num_objectives)
+
     @classmethod
     def create(cls, config: PPOConfig) -> PPO:
-        """The trainer of ``config``: this class for a JAX rollout, ``HostPPO`` for a
-        MO-Gymnasium environment stepped on the host (``config.rollout``)."""
-        env, env_params = make_env(config.env_id, config.rollout)
-        config.validate(env.num_objectives)
-        if env_params is None:
-            from gpbppo.ppo.host import HostPPO
-
-            cls = HostPPO
-        return cls(config, env, env_params, make_network(config, env))
+        """This trainer for ``config``: its environment built once, its network, the config
+        validated. ``ValueError`` if the environment is not of the kind this class steps
+        (``ppo.factory.make_trainer`` picks the class for any config)."""
+        kind = env_kind(config.env_id, config.rollout)
+        if kind.rollout != cls.rollout:
+            raise ValueError(
+                f"{config.env_id} is stepped in {kind.rollout}, not in {cls.rollout} as "
+                f"{cls.__name__} steps it: build its trainer with gpbppo.ppo.make_trainer"
+            )
+        loaded = load_env(config.env_id, config.rollout)
+        return cls(config, loaded.env, loaded.params, make_network(config, loaded.env))
 
     def close(self) -> None:
         """Release the environments: nothing to do for JAX ones (``HostPPO`` closes its own)."""
@@ -161,20 +158,35 @@ class PPO:
         return c.learning_rate * (1.0 - update / c.num_updates)
 
     # ---------------------------------------------------------- preferences
-    def sample_preferences(self, key: jax.Array, fixed: jax.Array) -> jax.Array:
-        """``(num_envs, K)``: sampled for GPB PPO, ``fixed`` broadcast for standard PPO."""
+    @property
+    def fixed(self) -> bool:
+        """Standard PPO: every environment keeps one preference (``config.preference_mode``)."""
+        return self.config.preference_mode == FIXED
+
+    def sample_preferences(self, key: jax.Array) -> jax.Array:
+        """``(num_envs, K)`` fresh preferences from ``config.sampling`` (GPB PPO)."""
         n, k = self.config.num_envs, self.env.num_objectives
-        if self.config.is_standard_ppo:
-            return jnp.broadcast_to(fixed, (n, k))
         return make_sampler(self.config.sampling, k)(key, (n,))
+
+    def initial_preferences(self, key: jax.Array, preference=None) -> jax.Array:
+        """``(num_envs, K)``: sampled (GPB PPO), or the fixed preference in every row, which is
+        ``config.preference`` (validated with the trainer) unless ``preference`` is given
+        (validated here: several fixed preferences share one trainer in ``init_many``)."""
+        c, k = self.config, self.env.num_objectives
+        if not self.fixed:
+            if preference is not None:
+                raise ValueError(
+                    "a preference is given, but this trainer samples them (GPB PPO): set "
+                    "config.preference for standard PPO"
+                )
+            return self.sample_preferences(key)
+        w = c.preference if preference is None else validate_preference(preference, k)
+        return jnp.broadcast_to(jnp.asarray(np.asarray(w, np.float32)), (c.num_envs, k))
 
     # ----------------------------------------------------------------- init
     def init(self, key: jax.Array, preference=None) -> RunnerState:
         """A fresh run. ``preference`` overrides standard PPO's fixed preference."""
         c, k = self.config, self.env.num_objectives
-        if preference is None:
-            preference = c.preference if c.preference is not None else np.full(k, 1.0 / k)
-        fixed = jnp.asarray(validate_preference(preference, k))
         key, net_key, reset_key, pref_key = jax.random.split(key, 4)
         params = init_params(self.network, net_key, self.env.observation_shape)
         obs, env_state = self.init_envs(reset_key)
@@ -184,8 +196,7 @@ class PPO:
             opt_state=self.optimizer.init(params),
             env_state=env_state,
             obs=obs,
-            preference=self.sample_preferences(pref_key, fixed),
-            fixed_preference=fixed,
+            preference=self.initial_preferences(pref_key, preference),
             episodes_since_resample=jnp.zeros((c.num_envs,), jnp.int32),
             episode_return=zeros,
             episode_rewards=jnp.zeros((c.num_envs, k), jnp.float32),
@@ -256,12 +267,16 @@ class PPO:
             episode_rewards=episode_rewards,
         )
         # each env draws a fresh preference after every `resample_every` finished episodes
+        # (with a fixed preference there is nothing to draw: the rows stay as they are)
         count = runner.episodes_since_resample + done.astype(jnp.int32)
         resample = count >= c.resample_every
-        fresh = self.sample_preferences(pref_key, runner.fixed_preference)
+        preference = runner.preference
+        if not self.fixed:
+            fresh = self.sample_preferences(pref_key)
+            preference = jnp.where(resample[:, None], fresh, preference)
         runner = runner.replace(
             obs=obs,
-            preference=jnp.where(resample[:, None], fresh, runner.preference),
+            preference=preference,
             episodes_since_resample=jnp.where(resample, 0, count),
             episode_return=jnp.where(done, 0.0, episode_return),
             episode_rewards=jnp.where(done[:, None], 0.0, episode_rewards),
@@ -454,12 +469,12 @@ class PPO:
 
 def make_train(config: PPOConfig):
     """``train(key) -> (RunnerState, metrics)``: the whole training run as one pure function."""
-    ppo = PPO.create(config)
-    if ppo.env_params is None:
+    if not env_kind(config.env_id, config.rollout).is_jax:
         raise ValueError(
             f"{config.env_id} is stepped on the host, which cannot be part of one compiled "
             "function: train it with gpbppo.training.train"
         )
+    ppo = PPO.create(config)
 
     def train(key: jax.Array) -> tuple[RunnerState, dict]:
         return jax.lax.scan(ppo.update, ppo.init(key), None, config.num_updates)

@@ -2,7 +2,7 @@
 
 Every grid point is one config; its seeds are split into blocks of ``seeds_per_task`` runs,
 and each block is one task: the runs trained as one vmapped program (``train_seeds``), then
-each evaluated at the selected preferences (SPEC §4.2). The task writes, per run,
+each evaluated at the selected preferences (docs/spec.md §4.2). The task writes, per run,
 ``runs/<point>-seed<s>/`` (checkpoints, metrics) and ``eval.json``; the sweep collects them into
 ``sweep.csv`` (one row per run) and ``sweep.json`` (the grid, the backend, the tasks skipped
 and failed). Results are the same whatever the backend: a task is the same program anywhere.
@@ -10,7 +10,6 @@ and failed). Results are the same whatever the backend: a task is the same progr
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import json
 from pathlib import Path
@@ -20,55 +19,14 @@ import numpy as np
 
 from gpbppo.envs.registry import canonical_id, make
 from gpbppo.evaluation.rollout import evaluate
-from gpbppo.experiments.results import write_csv, write_json
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.preferences import SELECTED_PREFERENCES
 from gpbppo.reference import ceiling
+from gpbppo.results_io import write_csv, write_json
 from gpbppo.scale.runner import Task, run_tasks
 from gpbppo.scale.study import plain
 
 EVAL_FILE = "eval.json"
-
-
-def parse_grid(items: list[str]) -> dict[str, list]:
-    """``["learning_rate=1e-3,3e-4", "ent_coef=0.01"]`` -> ``{"learning_rate": [...], ...}``,
-    each value converted to the config field's type."""
-    fields = {f.name: f for f in dataclasses.fields(PPOConfig)}
-    defaults = PPOConfig()
-    grid: dict[str, list] = {}
-    for item in items:
-        name, sep, values = item.partition("=")
-        name = name.strip()
-        if not sep or not values.strip():
-            raise ValueError(f"--grid takes NAME=V1,V2,..., got {item!r}")
-        if name not in fields:
-            raise ValueError(f"unknown config field {name!r} in --grid {item!r}")
-        if name in ("env_id", "total_steps", "preference"):
-            raise ValueError(f"{name} cannot be swept with --grid (use its own option)")
-        kind = type(getattr(defaults, name))
-        parsed = []
-        for text in values.split(","):
-            text = text.strip()
-            try:
-                if name == "conv_features":  # channels per conv layer: 32x32
-                    parsed.append(tuple(int(c) for c in text.split("x")))
-                elif kind is bool:
-                    if text.lower() not in ("true", "false"):
-                        raise ValueError
-                    parsed.append(text.lower() == "true")
-                elif kind is int:
-                    value = float(text)
-                    if value != int(value):
-                        raise ValueError
-                    parsed.append(int(value))
-                else:
-                    parsed.append(kind(text))
-            except ValueError as err:
-                raise ValueError(f"{name}={text!r} is not a valid {kind.__name__}") from err
-        if name in grid:
-            raise ValueError(f"{name} appears twice in --grid")
-        grid[name] = parsed
-    return grid
 
 
 def point_name(values: dict) -> str:

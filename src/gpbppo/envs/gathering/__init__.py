@@ -1,4 +1,4 @@
-"""Multi-objective item gathering (SPEC §1)."""
+"""Multi-objective item gathering (docs/spec.md §1)."""
 
 from gpbppo.envs.gathering.env import ACTION_NAMES, NUM_ACTIONS, GatheringEnv
 from gpbppo.envs.gathering.layouts import PRESETS, GatheringSpec, parse_layout, parse_walls

@@ -1,4 +1,4 @@
-"""Multi-objective item gathering (SPEC §1): pure-JAX dynamics, vector rewards.
+"""Multi-objective item gathering (docs/spec.md §1): pure-JAX dynamics, vector rewards.
 
 Observation: ``(H, W, 2 + K)`` float32 layers ``[free, agent, items of objective 1..K]``.
     The thesis' preference planes are appended by the network (``networks.augment``), so one

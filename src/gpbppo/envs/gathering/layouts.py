@@ -1,12 +1,14 @@
 """ASCII layouts, region maps and the thesis presets (Table 5.1) as plain data.
 
 Layout characters: ``.`` free cell, ``#`` wall, ``A`` the agent, ``1``..``9`` an item of that
-objective (1-based). Region maps use one digit per cell (0-based region index).
+objective (1-based). Region maps use one digit per cell (0-based region index). The preference
+each preset region favours is the region shift's scenario data (``REGION_PREFERENCES``), kept
+out of the environment's ``GatheringSpec``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -81,7 +83,6 @@ class GatheringSpec:
     max_steps: int
     walls: tuple[str, ...] | None = None
     region_map: tuple[str, ...] | None = None
-    region_preferences: tuple[tuple[float, ...], ...] = field(default_factory=tuple)
     description: str = ""
 
 
@@ -102,7 +103,6 @@ PRESETS: dict[str, GatheringSpec] = {
         items_per_objective=6,
         max_steps=25,
         region_map=_bands_text(8, 8, 2),
-        region_preferences=_one_hot_regions(2),
         description="Experiment 1: 8x8, 2 objectives x 6 items, T=25; left half [1,0], right [0,1]",
     ),
     "gather-3obj": GatheringSpec(
@@ -112,7 +112,12 @@ PRESETS: dict[str, GatheringSpec] = {
         items_per_objective=6,
         max_steps=40,
         region_map=_bands_text(10, 10, 3),
-        region_preferences=_one_hot_regions(3),
         description="Experiment 2: 10x10, 3 objectives x 6 items, T=40; 3 vertical bands",
     ),
+}
+
+# the preference each preset's region favours (region r: objective r), ``(R, K)`` per preset
+REGION_PREFERENCES: dict[str, tuple[tuple[float, ...], ...]] = {
+    "gather-2obj": _one_hot_regions(2),
+    "gather-3obj": _one_hot_regions(3),
 }

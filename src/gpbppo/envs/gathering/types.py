@@ -20,13 +20,13 @@ class EnvParams:
         walls: ``(H, W)`` bool, True where a cell is a wall (unmovable).
         max_steps: scalar int32, the horizon ``T``; the episode is truncated after ``T`` steps.
         region_map: ``(H, W)`` int32, the region index of every cell (all 0 without regions).
-        region_preferences: ``(R, K)`` float32, the preference favoured in each region.
+            What each region favours is scenario data, not the environment's: the region
+            shift takes ``region_preferences (R, K)`` (``gpbppo.evaluation.scenarios``).
     """
 
     walls: jax.Array
     max_steps: jax.Array
     region_map: jax.Array
-    region_preferences: jax.Array
 
 
 @pytree_dataclass

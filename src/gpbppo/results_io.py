@@ -1,4 +1,9 @@
-"""Results files: CSV tables and JSON metadata, written atomically."""
+"""Results files: CSV tables and JSON metadata, written atomically.
+
+The lowest layer that knows the results format, so that what writes results (the protocols,
+sweeps) and what only reads them (plots, the report, the explorer) share it without importing
+each other.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gpbppo import __version__
-from gpbppo.checkpoint import atomic_write_bytes
+from gpbppo._version import __version__
+from gpbppo.files import atomic_write_bytes
 
 
 def write_csv(path: Path, rows: list[dict]) -> Path:
@@ -50,6 +55,7 @@ def read_csv(path: Path) -> list[dict]:
 
 
 def write_json(path: Path, data: dict) -> Path:
+    """``data`` as indented JSON, with the package version (``gpbppo_version``) first."""
     payload = {"gpbppo_version": __version__, **data}
     text = json.dumps(payload, indent=2, default=float).encode()
     atomic_write_bytes(Path(path), lambda f: f.write(text))
@@ -57,6 +63,7 @@ def write_json(path: Path, data: dict) -> Path:
 
 
 def read_json(path: Path) -> dict:
+    """A results JSON file as a dict."""
     return json.loads(Path(path).read_text())
 
 

@@ -9,9 +9,9 @@ from conftest import TINY, scene
 
 from gpbppo.envs.gathering import EnvParams, GatheringEnv
 from gpbppo.evaluation.rollout import evaluate
+from gpbppo.networks import make_network
 from gpbppo.policy import Policy
-from gpbppo.ppo import PPO, PPOConfig
-from gpbppo.ppo.train import make_network, make_train
+from gpbppo.ppo import PPO, PPOConfig, RunnerState, make_train
 
 
 def rollout(ppo, runner, steps):
@@ -40,6 +40,37 @@ def test_standard_ppo_is_the_same_trainer_with_a_fixed_preference():
     np.testing.assert_allclose(
         np.asarray(traj.preference), np.broadcast_to([0.7, 0.3], (120, 4, 2))
     )
+
+
+def test_the_preference_mode_is_explicit_and_old_run_files_keep_theirs():
+    assert PPOConfig().preference_mode == "sampled" and not PPOConfig().is_standard_ppo
+    fixed = PPOConfig(preference=(0.7, 0.3))
+    assert fixed.preference_mode == "fixed" and fixed.is_standard_ppo
+    # run.json configs as earlier versions wrote them: preference null or a list
+    old = PPOConfig().to_dict()
+    assert PPOConfig.from_dict({**old, "preference": None}).preference_mode == "sampled"
+    assert PPOConfig.from_dict({**old, "preference": [0.7, 0.3]}) == fixed
+
+
+def test_a_fixed_preference_lives_in_the_runner_state_rows_only():
+    """No placeholder state: standard PPO's preference is ``RunnerState.preference`` (every
+    row), GPB PPO has nothing but its sampled rows; a per-run preference is validated."""
+    assert "fixed_preference" not in RunnerState.__dataclass_fields__
+    gpb = PPO.create(PPOConfig(**TINY))
+    with pytest.raises(ValueError, match="samples them"):
+        gpb.init(jax.random.PRNGKey(0), (0.5, 0.5))
+    ppo = PPO.create(PPOConfig(preference=(0.7, 0.3), **TINY))
+    runner = ppo.init(jax.random.PRNGKey(0), (0.2, 0.8))
+    np.testing.assert_array_equal(runner.preference, np.full((4, 2), [0.2, 0.8], np.float32))
+    with pytest.raises(ValueError, match="sums to"):
+        ppo.init(jax.random.PRNGKey(0), (0.2, 0.7))
+
+
+def test_building_a_trainer_validates_its_config_against_the_env():
+    env, params = corridor_probe()
+    config = PPOConfig(preference=(0.2, 0.3, 0.5))
+    with pytest.raises(ValueError, match="has 3 entries but the environment has 2"):
+        PPO(config, env, params, make_network(config, env))
 
 
 def test_vmapped_runs_equal_sequential_runs():
@@ -109,7 +140,6 @@ def corridor_probe():
         walls=jnp.zeros((1, 3), bool),
         max_steps=jnp.asarray(1, jnp.int32),
         region_map=jnp.zeros((1, 3), jnp.int32),
-        region_preferences=jnp.full((1, 2), 0.5),
     )
     return env, params
 

@@ -37,12 +37,12 @@ from gpbppo.alignment.infer import (
 )
 from gpbppo.experiments.inference import _add_utility_ratios, inference
 from gpbppo.experiments.report import write_report
-from gpbppo.experiments.results import read_csv, read_json
 from gpbppo.networks import init_params
 from gpbppo.policy import policy_from_params
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
 from gpbppo.preferences import simplex_grid
+from gpbppo.results_io import read_csv, read_json
 
 
 @pytest.fixture(scope="module")
@@ -224,7 +224,7 @@ def test_refine_candidates_cover_the_best_coarse_cells():
 
 # -------------------------------------------------------------------------- alignment
 def test_combine_mean_and_maxmin(reader2):
-    a = make_expert(reader2, "a", [1.0, 0.0], weight=3.0)
+    a = make_expert(reader2, "a", [1.0, 0.0], importance=3.0)
     b = make_expert(reader2, "b", [0.0, 1.0])
     np.testing.assert_allclose(combine([a, b], "mean"), [0.75, 0.25])
     # a front where objective 1 is cheap: following w gives F(w) = (2 w1, w2)
@@ -243,7 +243,7 @@ def test_combine_mean_and_maxmin(reader2):
     "kwargs, message",
     [
         (dict(preference=[0.5, 0.4]), "sums to"),
-        (dict(weight=0), "weight must be positive"),
+        (dict(importance=0), "importance must be positive"),
         (dict(steps=[10, 5]), "0 <= start < stop <= 25"),
         (dict(steps=[0, 26]), "0 <= start < stop <= 25"),
         (dict(region=2), "region must be in 0..1"),
@@ -313,15 +313,22 @@ def test_load_experts_with_demonstrations(reader2, tmp_path):
     save_demonstrations(tmp_path / "demos" / "b.npz", demos)
     spec = {
         "experts": [
-            {"name": "a", "preference": [1, 0], "weight": 2},
+            {"name": "a", "preference": [1, 0], "importance": 2},
             {"name": "b", "demos": "demos/b.npz", "steps": [5, 20]},
         ]
     }
     (tmp_path / "experts.json").write_text(json.dumps(spec))
     a, b = load_experts(tmp_path / "experts.json", reader2)
-    assert a.weight == 2.0 and a.inferred is None
+    assert a.importance == 2.0 and a.inferred is None
     assert b.inferred is not None and b.steps == (5, 20)
     assert preference_error(b.preference, [0.3, 0.7]) <= 0.05
+
+
+def test_load_experts_reads_the_old_weight_field_as_importance(reader2, tmp_path):
+    spec = {"experts": [{"name": "a", "preference": [1, 0], "weight": 2}]}
+    (tmp_path / "experts.json").write_text(json.dumps(spec))
+    (a,) = load_experts(tmp_path / "experts.json", reader2)
+    assert a.importance == 2.0
 
 
 @pytest.mark.parametrize(
@@ -331,6 +338,7 @@ def test_load_experts_with_demonstrations(reader2, tmp_path):
         ('{"experts": []}', "at least one expert"),
         ('{"experts": [{"name": "a"}]}', "exactly one of 'preference' or 'demos'"),
         ('{"experts": [{"preference": [1, 0], "colour": "red"}]}', "unknown field"),
+        ('{"experts": [{"preference": [1, 0], "weight": 1, "importance": 2}]}', "old name"),
         ("{oops", "not valid JSON"),
     ],
 )

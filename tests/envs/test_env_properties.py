@@ -38,7 +38,6 @@ def test_invariants_hold_along_random_trajectories(world):
         walls=jnp.asarray(walls),
         max_steps=jnp.asarray(1000, jnp.int32),
         region_map=jnp.zeros(walls.shape, jnp.int32),
-        region_preferences=jnp.full((1, env.num_objectives), 1.0 / env.num_objectives),
     )
     obs, state = reset(env, jax.random.PRNGKey(seed), params)
     kinds = np.arange(1, env.num_objectives + 1)

@@ -1,5 +1,5 @@
 """Shifting preferences: schedules switch at the right steps, standard PPO switches policy,
-and the look-ahead counts regions as SPEC §4.5 says."""
+and the look-ahead counts regions as docs/spec.md §4.5 says."""
 
 import jax
 import jax.numpy as jnp
@@ -10,11 +10,14 @@ import gpbppo
 from gpbppo.evaluation.scenarios import (
     draw_sequences,
     lookahead_preference,
+    region_mix,
+    region_preferences,
     region_shift_episodes,
     shift_schedule,
     time_shift_rewards,
+    validate_region_preferences,
 )
-from gpbppo.networks import ActorCritic, init_params
+from gpbppo.networks import ActorCritic, init_params, layer_names
 from gpbppo.preferences import SELECTED_PREFERENCES
 
 
@@ -28,7 +31,7 @@ def setup():
 
 def fixed_action_params(net_params, action):
     """Parameters whose actor always prefers ``action`` overwhelmingly."""
-    head = "Dense_2"  # the actor's output layer
+    head = layer_names(ActorCritic(num_actions=8, num_objectives=2))["actor_output"]
     p = jax.tree.map(lambda x: x, net_params)
     kernel = p["params"][head]["kernel"]
     p["params"][head]["kernel"] = jnp.zeros_like(kernel)
@@ -78,6 +81,7 @@ def test_lookahead_with_l1_uses_only_the_regions_own_preferences(setup):
         net_params,
         env,
         params,
+        region_preferences("gather-2obj"),
         np.array([0.5, 0.5]),
         horizon=30,
         num_rollouts=5,
@@ -97,7 +101,16 @@ def test_lookahead_weights_are_multiples_of_one_over_m_times_l(setup):
         keys = jax.random.split(jax.random.PRNGKey(1), 64)
         prefs = jax.vmap(
             lambda k, length=length: lookahead_preference(
-                network, net_params, env, params, state, jnp.array([0.5, 0.5]), k, 5, length
+                network,
+                net_params,
+                env,
+                params,
+                jnp.asarray(region_preferences("gather-2obj")),
+                state,
+                jnp.array([0.5, 0.5]),
+                k,
+                5,
+                length,
             )
         )(keys)
         scaled = np.asarray(prefs[:, 0]) * 5 * length
@@ -108,9 +121,14 @@ def test_lookahead_weights_are_multiples_of_one_over_m_times_l(setup):
 
 def test_lookahead_counts_match_figure_5_4_example():
     # 14 visits to a [1,0] region and 11 to a [0,1] region give [0.56, 0.44]
-    counts = np.array([14, 11])
-    region_prefs = np.array([[1.0, 0.0], [0.0, 1.0]])
-    np.testing.assert_allclose(counts @ region_prefs / counts.sum(), [0.56, 0.44])
+    region_prefs = jnp.array([[1.0, 0.0], [0.0, 1.0]])
+    mixed = region_mix(jnp.array([14.0, 11.0]), region_prefs)
+    np.testing.assert_allclose(mixed, [0.56, 0.44], rtol=1e-6)
+    # visits to one region only give that region's preference; the mix stays on the simplex
+    np.testing.assert_allclose(region_mix(jnp.array([0.0, 5.0]), region_prefs), [0.0, 1.0])
+    three = jnp.array([[1.0, 0.0, 0.0], [0.2, 0.3, 0.5], [0.0, 0.0, 1.0]])
+    mixed = region_mix(jnp.array([1.0, 2.0, 1.0]), three)
+    np.testing.assert_allclose(mixed, [0.35, 0.15, 0.5], rtol=1e-6)
 
 
 def test_region_episode_bookkeeping(setup):
@@ -120,6 +138,7 @@ def test_region_episode_bookkeeping(setup):
         net_params,
         env,
         params,
+        region_preferences("gather-2obj"),
         np.array([0.5, 0.5]),
         horizon=30,
         num_rollouts=5,
@@ -137,3 +156,64 @@ def test_region_episode_bookkeeping(setup):
     matching = result.region_rewards[:, 0, 0] + result.region_rewards[:, 1, 1]
     np.testing.assert_allclose(result.returns, matching, atol=1e-5)
     assert (result.transitions >= 0).all() and result.transitions.max() <= 30
+
+
+def test_region_preferences_are_scenario_data():
+    np.testing.assert_array_equal(region_preferences("gather-2obj-v0"), np.eye(2))
+    np.testing.assert_array_equal(region_preferences("gather-3obj"), np.eye(3))
+    with pytest.raises(ValueError, match="no preset region preferences"):
+        region_preferences("deep-sea-treasure-v0")
+    _, params = gpbppo.make("gather-2obj")
+    assert not hasattr(params, "region_preferences")
+
+
+@pytest.mark.parametrize(
+    "prefs, message",
+    [
+        (((1.0, 0.0),), r"region_preferences has shape \(1, 2\), expected \(2, 2\)"),
+        (((1.0, 0.0), (0.6, 0.6)), "region 1 preference"),
+        (((1.0, 0.0), (np.nan, 1.0)), "region 1 preference"),
+    ],
+)
+def test_region_preferences_are_validated(setup, prefs, message):
+    env, params, network, net_params = setup
+    with pytest.raises(ValueError, match=message):
+        validate_region_preferences(prefs, params.region_map, env.num_objectives)
+    with pytest.raises(ValueError, match=message):
+        region_shift_episodes(
+            network,
+            net_params,
+            env,
+            params,
+            prefs,
+            np.array([0.5, 0.5]),
+            5,
+            2,
+            1,
+            2,
+            jax.random.PRNGKey(0),
+        )
+
+
+def test_region_shift_scores_with_the_given_region_preferences(setup):
+    env, params, network, net_params = setup
+    prefs = np.array([[0.7, 0.3], [0.2, 0.8]], np.float32)
+    result = region_shift_episodes(
+        network,
+        net_params,
+        env,
+        params,
+        prefs,
+        np.array([0.5, 0.5]),
+        30,
+        5,
+        1,
+        8,
+        jax.random.PRNGKey(4),
+    )
+    # with L = 1 the agent acts under its region's preference, and each item collected in
+    # region r scores w_r
+    used = {tuple(p) for p in result.preferences.reshape(-1, 2).round(6)}
+    assert used <= {tuple(p) for p in prefs.round(6)}
+    expected = np.einsum("erk,rk->e", result.region_rewards, prefs)
+    np.testing.assert_allclose(result.returns, expected, atol=1e-5)

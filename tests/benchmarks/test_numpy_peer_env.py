@@ -13,7 +13,7 @@ import gpbppo
 from gpbppo.envs.gathering import EnvState
 from gpbppo.ppo.losses import gae
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "peers"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks" / "peers"))
 from numpy_gathering import NumpyGathering  # noqa: E402
 
 WALLED_2OBJ = (

@@ -13,7 +13,7 @@ import pytest
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.scale.runner import LocalBackend, Task, make_backend, run_tasks
 from gpbppo.scale.study import evaluate_in_blocks
-from gpbppo.scale.sweep import parse_grid, point_name, sweep
+from gpbppo.scale.sweep import point_name, sweep
 
 TINY = {
     "num_envs": 4,
@@ -87,26 +87,8 @@ def test_runner_rejects_duplicate_names_and_bad_backends(tmp_path):
         make_backend("spark")
 
 
-def test_parse_grid():
-    grid = parse_grid(
-        ["learning_rate=1e-3,3e-4", "num_envs=8,16", "anneal_lr=false", "conv_features=8x8"]
-    )
-    assert grid == {
-        "learning_rate": [1e-3, 3e-4],
-        "num_envs": [8, 16],
-        "anneal_lr": [False],
-        "conv_features": [(8, 8)],
-    }
+def test_point_name():
     assert point_name({"learning_rate": 1e-3, "num_envs": 8}) == "learning_rate=0.001,num_envs=8"
-    for bad, message in [
-        (["lr=1"], "unknown config field 'lr'"),
-        (["num_envs=1.5"], "not a valid int"),
-        (["learning_rate"], "NAME=V1,V2"),
-        (["preference=1,0"], "cannot be swept"),
-        (["gamma=0.9", "gamma=0.99"], "twice"),
-    ]:
-        with pytest.raises(ValueError, match=message):
-            parse_grid(bad)
 
 
 def _rows(out: Path) -> list[dict]:
@@ -115,7 +97,7 @@ def _rows(out: Path) -> list[dict]:
 
 
 def test_sweep_same_results_on_ray_and_local_and_reports_a_failed_task(tmp_path, ray_backend):
-    grid = parse_grid(["learning_rate=1e-3,1e12"])  # 1e12 diverges: that task fails for good
+    grid = {"learning_rate": [1e-3, 1e12]}  # 1e12 diverges: that task fails for good
     args = dict(
         env_id="gather-2obj",
         steps=1024,

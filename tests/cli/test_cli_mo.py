@@ -58,7 +58,7 @@ def test_train_logs_tensorboard_and_in_training_evaluation(tmp_path):
         (["train", "--env", "four-room-v0", "--rollout", "jax", "--out", "x"], "no JAX version"),
         (["train", "--env", "gather-2obj", "--rollout", "host", "--out", "x"], "JAX only"),
         (["train", "--set", "colour=red", "--out", "x"], "--set takes FIELD=VALUE"),
-        (["train", "--set", "gamma=high", "--out", "x"], "not a JSON value"),
+        (["train", "--set", "gamma=high", "--out", "x"], "gamma: expected a finite number"),
         (
             ["train", "--set", "num_envs=32", "--out", "x"],
             "--set num_envs: give it with --num-envs",

@@ -108,12 +108,6 @@ def test_bad_flag_values_are_argparse_errors():
     assert "Traceback" not in result.stderr
 
 
-def test_every_command_has_help():
-    for command in ("quickstart", "train", "evaluate", "play"):
-        result = run_cli(command, "--help")
-        assert result.returncode == 0 and "usage: gpbppo" in result.stdout
-
-
 def test_eval_front_and_region_shift_commands(trained, tmp_path, capsys):
     assert main(["eval", "front", str(trained), "--episodes", "2", "--out", str(tmp_path)]) == 0
     assert "hypervolume" in capsys.readouterr().out

@@ -35,9 +35,17 @@ def test_hypervolume_3d_hand_computed():
 
 
 def test_expected_utility_hand_computed():
-    weights = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    preferences = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
     # best utilities: 3, 2, 3
-    assert expected_utility(FRONT, weights) == pytest.approx(8 / 3)
+    assert expected_utility(FRONT, preferences) == pytest.approx(8 / 3)
+
+
+def test_expected_utility_in_blocks_equals_the_whole_table():
+    """More preferences than one block (256): the blocks' best utilities are the table's."""
+    rng = np.random.default_rng(1)
+    points, preferences = rng.random((40, 3)) * 5, rng.dirichlet(np.ones(3), 600)
+    table = (points[None, :, :] * preferences[:, None, :]).sum(-1)  # (W, N)
+    assert expected_utility(points, preferences) == float(table.max(1).mean())
 
 
 def test_sparsity_and_cardinality():

@@ -1,4 +1,4 @@
-"""Deterministic tests of the gathering dynamics on hand-drawn layouts (SPEC §1)."""
+"""Deterministic tests of the gathering dynamics on hand-drawn layouts (docs/spec.md §1)."""
 
 import jax
 import jax.numpy as jnp
@@ -217,12 +217,9 @@ def test_renderers(key):
         (dict(walls=("#" * 8,) * 8, region_map=None), "grid has 0 free cells"),
         (dict(walls=("." * 7,) * 8, region_map=None), r"walls layout has shape \(8, 7\)"),
         (dict(region_map=("0000",) * 8), r"region map has shape \(8, 4\)"),
-        (
-            dict(region_map=("00002222",) * 8, region_preferences=((1, 0), (0, 1), (0.5, 0.5))),
-            r"never region\(s\) \[1\]",
-        ),
-        (dict(region_preferences=((1.0, 0.0),)), r"region_preferences has shape \(1, 2\)"),
-        (dict(region_preferences=((1.0, 0.0), (0.6, 0.6))), "region 1 preference"),
+        (dict(region_map=("00002222",) * 8), r"never region\(s\) \[1\]"),
+        # what the regions favour is the region shift's data (tests/evaluation/test_scenarios.py)
+        (dict(region_preferences=((1.0, 0.0), (0.0, 1.0))), "scenario data.*region_shift"),
         (dict(max_steps=0), "max_steps must be a positive integer"),
         (dict(num_objectives=10), "at most 9"),
     ],

@@ -7,12 +7,12 @@ from scipy import stats
 
 from gpbppo.evaluation.stats import holm, paired_comparisons
 from gpbppo.experiments import protocols
-from gpbppo.experiments.results import read_csv, read_json
 from gpbppo.networks import init_params
 from gpbppo.policy import policy_from_params
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
 from gpbppo.preferences import SELECTED_PREFERENCES
+from gpbppo.results_io import read_csv, read_json
 
 
 def random_policy(env_id="gather-2obj", seed=0, preference=None):

@@ -1,0 +1,225 @@
+"""``gpbppo eval PROTOCOL``: the thesis' five protocols (docs/spec.md §4) and preference inference,
+as a table: each protocol's help, default episodes, own arguments and runner.
+
+A runner takes the parsed arguments, a loader of gathering policies and the results directory,
+runs the protocol of ``gpbppo.experiments`` and prints its summary; the results files are the
+protocol's own.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gpbppo.cli.common import gathering_policy, nonnegative_int, positive_int
+
+
+@dataclass(frozen=True)
+class Argument:
+    """One ``add_argument`` call: its names and keyword arguments."""
+
+    names: tuple[str, ...]
+    options: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A ``gpbppo eval`` subcommand: ``run(args, load_policy, out)`` does the work."""
+
+    help: str
+    episodes: int
+    arguments: tuple[Argument, ...]
+    run: Callable[[argparse.Namespace, Callable, Path], None]
+
+
+RUN = Argument(("run",), {"help": "GPB PPO run directory or checkpoint"})
+PPO = Argument(
+    ("--ppo",),
+    {
+        "action": "append",
+        "default": None,
+        "metavar": "RUN",
+        "help": "standard PPO run (repeatable; keyed by its preference)",
+    },
+)
+MODEL = Argument(
+    ("--model",),
+    {
+        "action": "append",
+        "required": True,
+        "metavar": "NAME=RUN",
+        "help": "a model to compare, e.g. float=runs/gpb (repeatable)",
+    },
+)
+LOOKAHEAD = Argument(
+    ("--lookahead",),
+    {"type": positive_int, "nargs": "+", "default": [1, 5, 10, 15], "help": "look-ahead lengths L"},
+)
+ROLLOUTS = Argument(("--rollouts",), {"type": positive_int, "default": 5, "help": "rollouts M"})
+COUNTS = Argument(
+    ("--counts",),
+    {
+        "type": positive_int,
+        "nargs": "+",
+        "default": [1, 2, 5, 10, 50],
+        "help": "numbers of demonstration episodes to infer from",
+    },
+)
+
+
+def _baselines(runs: list[str] | None) -> dict | None:
+    """``--ppo`` runs keyed by their fixed preference; refuses a GPB PPO run."""
+    if not runs:
+        return None
+    out = {}
+    for run in runs:
+        policy = gathering_policy(run, "--ppo")
+        if policy.config.preference is None:
+            raise ValueError(f"--ppo {run} is a GPB PPO run; standard PPO runs have --preference")
+        out[tuple(policy.config.preference)] = policy
+    return out
+
+
+def run_front(args: argparse.Namespace, load: Callable, out: Path) -> None:
+    from gpbppo.experiments import protocols
+
+    summary = protocols.front(load(args.run), out, args.episodes, args.seed, progress=True)
+    print(
+        f"hypervolume {summary['hypervolume']:.3f} (reference {summary['reference_point']}),"
+        f" expected utility {summary['expected_utility']:.3f}, sparsity "
+        f"{summary['sparsity']:.4f}, cardinality {summary['cardinality']}"
+    )
+
+
+def run_compare(args: argparse.Namespace, load: Callable, out: Path) -> None:
+    from gpbppo.experiments import protocols
+    from gpbppo.preferences import format_preference
+
+    rows = protocols.compare(load(args.run), _baselines(args.ppo), out, args.episodes, args.seed)
+    for r in rows:
+        print(
+            f"{format_preference(r['preference']):<16} {r['method']:<4} "
+            f"{r['return_mean']:.2f} ± {r['return_std']:.2f}"
+        )
+
+
+def run_granularity(args: argparse.Namespace, load: Callable, out: Path) -> None:
+    from gpbppo.experiments import protocols
+
+    models = {}
+    for item in args.model:
+        name, sep, run = item.partition("=")
+        if not sep:
+            raise ValueError(f"--model takes NAME=RUN (e.g. float=runs/gpb), got {item!r}")
+        models[name] = load(run)
+    summary = protocols.granularity(models, out, args.episodes, args.seed, progress=True)
+    for name, d in summary["descriptives"].items():
+        print(
+            f"{name:<8} N={d['N']} mean {d['mean']:.3f} std {d['std']:.3f} "
+            f"min {d['min']:.3f} max {d['max']:.3f}"
+        )
+    for c in summary["comparisons"]:
+        print(
+            f"{c['A']} - {c['B']}: {c['mean_difference']:+.4f} "
+            f"[{c['ci_low']:.4f}, {c['ci_high']:.4f}], p(Holm) {c['p_holm']:.3g}"
+        )
+
+
+def run_time_shift(args: argparse.Namespace, load: Callable, out: Path) -> None:
+    from gpbppo.experiments import protocols
+
+    protocols.time_shift(load(args.run), _baselines(args.ppo), out, args.episodes, args.seed)
+
+
+def run_region_shift(args: argparse.Namespace, load: Callable, out: Path) -> None:
+    from gpbppo.experiments import protocols
+
+    rows = protocols.region_shift(
+        load(args.run), out, tuple(args.lookahead), args.rollouts, args.episodes, args.seed
+    )
+    for r in rows:
+        print(
+            f"L={r['L']:<3} return {r['return_mean']:.2f} ± {r['return_std']:.2f}, "
+            f"transitions {r['transitions']:.1f}, distinct preferences "
+            f"{r['distinct_preferences']}"
+        )
+
+
+def run_infer(args: argparse.Namespace, load: Callable, out: Path) -> None:
+    from gpbppo.experiments.inference import inference
+    from gpbppo.preferences import format_preference
+
+    rows = inference(
+        load(args.run),
+        _baselines(args.ppo),
+        out,
+        counts=tuple(args.counts),
+        episodes=args.episodes,
+        seed=args.seed,
+        progress=True,
+    )
+    for r in rows:
+        print(
+            f"{r['source']:<4} {format_preference(r['preference']):<18} {r['demos']:>3} "
+            f"episodes: error {r['error_mean']:.3f} ± {r['error_se']:.3f}"
+        )
+
+
+PROTOCOLS: dict[str, Protocol] = {
+    "front": Protocol(
+        "Pareto front over the 0.01 grid + hypervolume, EU, sparsity", 100, (RUN,), run_front
+    ),
+    "compare": Protocol(
+        "GPB PPO vs standard PPO at the selected preferences", 1000, (RUN, PPO), run_compare
+    ),
+    "granularity": Protocol(
+        "models trained with different sampling granularities", 100, (MODEL,), run_granularity
+    ),
+    "time-shift": Protocol(
+        "preference changing every P steps inside an episode", 200, (RUN, PPO), run_time_shift
+    ),
+    "region-shift": Protocol(
+        "region preferences with look-ahead rollouts",
+        200,
+        (RUN, LOOKAHEAD, ROLLOUTS),
+        run_region_shift,
+    ),
+    "infer": Protocol(
+        "preference inference error against the number of demonstrations",
+        50,
+        (RUN, PPO, COUNTS),
+        run_infer,
+    ),
+}
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    def load(path):
+        return gathering_policy(path, f"gpbppo eval {args.protocol}")
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    PROTOCOLS[args.protocol].run(args, load, out)
+    print(f"results written to {out}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    """Add ``eval`` and one subcommand per entry of ``PROTOCOLS``."""
+    ev = sub.add_parser(
+        "eval",
+        help="run one evaluation protocol (the thesis' five of docs/spec.md §4, or preference inference)",
+        description="Run one of the five evaluation protocols of the thesis, or the preference-"
+        "inference study; results files (CSV + JSON) go to --out.",
+    )
+    protocols = ev.add_subparsers(dest="protocol", required=True, metavar="PROTOCOL")
+    for name, spec in PROTOCOLS.items():
+        p = protocols.add_parser(name, help=spec.help, description=spec.help)
+        for argument in spec.arguments:
+            p.add_argument(*argument.names, **argument.options)
+        p.add_argument("--episodes", type=positive_int, default=spec.episodes)
+        p.add_argument("--seed", type=nonnegative_int, default=0)
+        p.add_argument("--out", required=True, help="results directory")
+        p.set_defaults(func=cmd_eval)

@@ -1,0 +1,224 @@
+"""``gpbppo train`` and ``gpbppo quickstart``: their config options come from ``PPOConfig``.
+
+The flags below set config fields under the names the README documents; every other field is
+given with ``--set FIELD=VALUE`` (``cli.fields``' grammar) and listed under ``train --help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import time
+from pathlib import Path
+
+from gpbppo.cli.common import HelpFormatter, nonnegative_int, positive_int
+from gpbppo.cli.fields import add_config_option, fields_epilog, parse_overrides
+
+# config field -> its flag on `gpbppo train` (the others: --set FIELD=VALUE)
+TRAIN_FLAGS = {
+    "env_id": "--env",
+    "rollout": "--rollout",
+    "total_steps": "--steps",
+    "preference": "--preference",
+    "sampling": "--sampling",
+    "num_envs": "--num-envs",
+    "learning_rate": "--lr",
+}
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from gpbppo.envs.registry import is_gathering
+    from gpbppo.ppo.config import PPOConfig
+    from gpbppo.preferences import format_preference, parse_preference
+    from gpbppo.training import load_run_config, train
+
+    if args.resume is not None:
+        run = Path(args.resume)
+        config = load_run_config(run)
+        print(
+            f"resuming {run} ({config.env_id}, {config.total_steps:,} steps; the run's own "
+            "config and seed are used)"
+        )
+        with _trackers(args, run, config) as trackers:
+            train(
+                config,
+                out=run,
+                progress=not args.quiet,
+                resume=True,
+                **_eval_options(args),
+                trackers=trackers,
+            )
+        print(f"done; checkpoint in {run / 'checkpoints'}")
+        return 0
+    if args.out is None:
+        raise ValueError("give --out DIR for a new run, or --resume DIR to continue one")
+    overrides = parse_overrides(args.set, flags=TRAIN_FLAGS)
+    env_id = args.env_id.removesuffix("-v0") if is_gathering(args.env_id) else args.env_id
+    preference = None
+    if args.preference is not None:
+        preference = tuple(float(v) for v in parse_preference(args.preference))
+    flagged = {name: getattr(args, name) for name in TRAIN_FLAGS}
+    flagged.update(env_id=env_id, preference=preference)
+    # checked here without the environment; its length against the environment's objectives
+    # once, where the trainer builds it (one environment per run)
+    config = PPOConfig(**flagged, **overrides).validate()
+    out = Path(args.out)
+    kind = f"standard PPO at {format_preference(preference)}" if preference else "GPB PPO"
+    print(f"training {kind} on {env_id} for {config.total_steps:,} steps -> {out}")
+    start = time.perf_counter()
+    with _trackers(args, out, config) as trackers:
+        train(
+            config,
+            seed=args.seed,
+            out=out,
+            progress=not args.quiet,
+            trackers=trackers,
+            **_eval_options(args),
+        )
+    print(f"done in {time.perf_counter() - start:.0f}s; checkpoint in {out / 'checkpoints'}")
+    return 0
+
+
+def _eval_options(args: argparse.Namespace) -> dict:
+    """``train``'s in-training evaluation: every ``--eval-every`` updates, HV and EUM at
+    ``--eval-weights`` equally spaced preferences (``evaluation.mo.training_evaluation``)."""
+    if args.eval_every < 0 or args.eval_weights < 1 or args.eval_episodes < 1:
+        raise ValueError("--eval-every must be >= 0, --eval-weights and --eval-episodes >= 1")
+    if not args.eval_every:
+        return {}
+    from gpbppo.evaluation.mo import training_evaluation
+
+    return {
+        "eval_every": args.eval_every,
+        "evaluate": training_evaluation(args.eval_weights, args.eval_episodes),
+    }
+
+
+@contextlib.contextmanager
+def _trackers(args: argparse.Namespace, run: Path, config):
+    """The ``--track`` loggers for a run, closed (W&B run finished) however training ends."""
+    from gpbppo.tracking import make_trackers
+
+    trackers = make_trackers(
+        args.track, run, config.to_dict(), run.name, args.wandb_project, args.wandb_mode
+    )
+    try:
+        yield trackers
+    finally:
+        for tracker in trackers:
+            tracker.close()
+
+
+def cmd_quickstart(args: argparse.Namespace) -> int:
+    from gpbppo.cli.evaluate import evaluation_rows, print_table
+    from gpbppo.policy import load_policy
+    from gpbppo.ppo.config import PPOConfig
+    from gpbppo.preferences import SELECTED_PREFERENCES
+    from gpbppo.training import train
+
+    out = Path(args.out)
+    config = PPOConfig(
+        env_id="gather-2obj",
+        total_steps=args.total_steps,
+        learning_rate=args.learning_rate,
+        num_envs=args.num_envs,
+    )
+    print(
+        f"1/2 training GPB PPO on gather-2obj for {config.total_steps:,} steps "
+        f"({config.num_envs} envs, seed {args.seed}) -> {out}"
+    )
+    start = time.perf_counter()
+    train(config, seed=args.seed, out=out, progress=not args.quiet)
+    print(f"    trained in {time.perf_counter() - start:.0f}s")
+    policy = load_policy(out)
+    print(f"2/2 evaluating at the thesis' 10 preferences, {args.episodes} episodes each")
+    rows = evaluation_rows(
+        policy, SELECTED_PREFERENCES[2], args.episodes, args.seed, False, progress=not args.quiet
+    )
+    print_table(rows)
+    mean_frac = sum(r["fraction_of_ceiling"] for r in rows) / len(rows)
+    print(
+        f"mean return {sum(r['return_mean'] for r in rows) / len(rows):.2f}, "
+        f"{100 * mean_frac:.1f}% of the ceiling on average (the thesis trains 9e6 steps; "
+        f"try `gpbppo train --steps 9e6`). Checkpoint: {out}"
+    )
+    (out / "quickstart.json").write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+def add_parsers(sub) -> None:
+    """Add ``quickstart`` and ``train`` to the ``gpbppo`` subparsers."""
+    q = sub.add_parser(
+        "quickstart",
+        help="train GPB PPO briefly on gather-2obj and evaluate it",
+        description="Train GPB PPO on gather-2obj (a few minutes on 2 CPU cores) "
+        "and print its return at the thesis' 10 preferences beside the ceiling.",
+    )
+    add_config_option(q, "total_steps", "--steps", default=500_000)
+    add_config_option(q, "num_envs", "--num-envs")
+    add_config_option(
+        q, "learning_rate", "--lr", default=1e-3, note="higher than Table A.1's for a short run"
+    )
+    q.add_argument("--episodes", type=positive_int, default=500, help="episodes per preference")
+    q.add_argument("--seed", type=nonnegative_int, default=0)
+    q.add_argument("--out", default="runs/quickstart", help="run directory")
+    q.add_argument("--quiet", action="store_true", help="no progress bars")
+    q.set_defaults(func=cmd_quickstart)
+
+    t = sub.add_parser(
+        "train",
+        help="train GPB PPO (or standard PPO with --preference)",
+        description="Train GPB PPO; with --preference, standard PPO at that fixed "
+        "preference (the same trainer).",
+        epilog=fields_epilog(set(TRAIN_FLAGS)),
+        formatter_class=HelpFormatter,
+    )
+    config = t.add_argument_group("config (PPOConfig fields; the others with --set)")
+    for name, flag in TRAIN_FLAGS.items():
+        if name == "preference":  # parsed by the command: it needs the env's objectives
+            add_config_option(config, name, flag, raw=True, metavar="W1,W2,...")
+        else:
+            add_config_option(config, name, flag)
+    config.add_argument(
+        "--set",
+        action="append",
+        metavar="FIELD=VALUE",
+        help="any other config field, e.g. --set gamma=0.99 --set mlp_features=[64,64] "
+        "(repeatable; the fields, their types and defaults are listed below)",
+    )
+    t.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the run")
+    t.add_argument("--out", default=None, help="run directory of a new run (e.g. runs/NAME)")
+    t.add_argument(
+        "--resume",
+        default=None,
+        metavar="RUN",
+        help="continue the run in this directory from its newest checkpoint",
+    )
+    t.add_argument(
+        "--track",
+        action="append",
+        choices=["tensorboard", "wandb"],
+        help="also log to TensorBoard (RUN/tensorboard) and/or Weights & Biases (RUN/wandb); "
+        "repeatable",
+    )
+    t.add_argument("--wandb-project", default="gpbppo", help="W&B project name")
+    t.add_argument(
+        "--wandb-mode",
+        choices=["offline", "online", "disabled"],
+        default="offline",
+        help="W&B mode: offline by default (sync later with `wandb sync`)",
+    )
+    t.add_argument(
+        "--eval-every",
+        type=int,
+        default=0,
+        metavar="UPDATES",
+        help="evaluate every this many updates and log eval/hypervolume and eval/eum (0: off)",
+    )
+    t.add_argument(
+        "--eval-weights", type=int, default=32, help="equally spaced weights per evaluation"
+    )
+    t.add_argument("--eval-episodes", type=int, default=5, help="episodes per weight")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_train)

@@ -1,0 +1,470 @@
+"""The exact optimum of a gathering episode: the best return any policy can reach on its layout.
+
+Problem. An episode of ``T`` steps starts from a layout (walls, the agent's cell, the items);
+item ``i`` is worth ``v_i >= 0`` (``w_k`` of its objective ``k``, or in the region-shift
+protocol ``region_preferences[region of its cell, k]``: the agent steps into the item's cell to
+collect it, and the item is scored by that cell's region). The return is the sum of ``v_i``
+over the items collected. Wanted: the maximum over all action sequences, per layout.
+
+Why a dynamic programme over collection orders with wall-only distances is exact.
+
+1. *Items never block.* A move into an item's cell leaves the agent in place, but the collect
+   action towards that cell enters it in one step (removing the item). So every step of a walk
+   on the grid without walls (up/down/left/right, never into a wall or off the grid) can be
+   taken: as a move into an empty cell, as a collect into an item's cell. A trajectory of the
+   environment is such a walk with possibly wasted steps (blocked moves, collects towards
+   nothing), and the items it collects are exactly the item cells the walk visits.
+2. *Collecting never hurts.* Values are ``>= 0``, so the return of a walk is the value of the
+   set of item cells it visits, and more visited items never score less.
+3. *Upper bound.* Let a trajectory of at most ``T`` steps visit the items of positive value
+   ``i_1, ..., i_m`` (in the order of first visit). The walk from the start to ``i_1`` and
+   from each ``i_k`` to ``i_{k+1}`` is at least the wall-only shortest-path distance ``d``, so
+   ``d(s, i_1) + sum_k d(i_k, i_{k+1}) <= T`` and the order ``(i_1, ..., i_m)`` is feasible for
+   the programme below, with the trajectory's return as its value.
+4. *Achievability.* Conversely a feasible order is walked along shortest paths (an item passed
+   on the way is collected, which by 2. can only add, and a later visit to its now-empty cell
+   is a plain move): its return is at least the order's value, in at most ``T`` steps.
+5. *Zero-value items* change nothing: by 1. they are no obstacle (walked through, collected for
+   nothing), and dropping them from an order only shortens it (triangle inequality). Items
+   farther than ``T`` from the start can never be reached. Both are left out of the programme.
+
+So the optimum is the value of the best order of the ``n`` remaining items with total
+wall-only distance ``<= T``: Held-Karp's programme ``f[S, j]`` = the fewest steps that collect
+exactly the set ``S`` ending on ``j``, ``f[S, j] = min_i f[S - j, i] + d(i, j)``, computed
+subset size by subset size; the optimum is the largest ``sum_{i in S} v_i`` over the sets ``S``
+with ``min_j f[S, j] <= T``. Sets no longer reachable within ``T`` are pruned layer by layer.
+Cost ``O(2^n n^2)`` per layout, vectorised over the layouts with the same ``n``: on the
+2-core development machine (loaded) 1000 gather-2obj episodes (``n = 12``) take ~2 s, a
+gather-3obj episode with all 18 items in play ~0.2 s; a zero weight or the region shift's
+scoring leaves ~6 items and takes milliseconds. ``n`` is capped at ``MAX_ITEMS``. Negative
+values would break 2. (passing an item would cost its value) and are refused.
+
+``optimum_of_episodes`` computes it for the very episodes a policy plays: it resets the
+environment with the keys ``evaluation.rollout.evaluate`` (or the shifting-preference
+scenarios) use (``evaluation_reset_keys``, ``scenario_reset_keys``), so a policy's return can
+be read as a fraction of the optimum of its own episodes, paired.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from math import comb
+
+import jax
+import numpy as np
+
+from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv
+from gpbppo.preferences import validate_preference
+
+# (row, col) offsets of the actions up, down, left, right (moves 0-3, collects 4-7)
+_OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1))
+# bytes the programme may hold at once over a batch of layouts (tables plus temporaries)
+_MEMORY_BUDGET = 256 * 2**20
+# the most items of positive value within reach of one layout: the table is 2^n x n entries
+MAX_ITEMS = 22
+
+
+@dataclass(frozen=True)
+class OptimalPlans:
+    """The optimum of ``E`` layouts and one optimal plan for each (leading shape ``batch``).
+
+    Attributes:
+        returns: ``(*batch,)`` float64, the optimal return of each layout.
+        objective_counts: ``(*batch, K)`` int32, items of each objective the plan collects
+            (items of zero value collected on its way included).
+        actions: ``(*batch, T)`` int32, the plan's actions (moves 0-3 into empty cells,
+            collects 4-7 into item cells); ``-1`` after the plan ends, where any action does:
+            no item of positive value is left within reach.
+        num_steps: ``(*batch,)`` int32, the plan's length (``<= T``).
+    """
+
+    returns: np.ndarray
+    objective_counts: np.ndarray
+    actions: np.ndarray
+    num_steps: np.ndarray
+
+
+# ----------------------------------------------------------------------------- distances
+def cell_distances(walls: np.ndarray) -> np.ndarray:
+    """Shortest-path lengths ``(H*W, H*W)`` int32 between cells (row-major), moving up, down,
+    left and right around ``walls (H, W)``; ``-1`` where no path exists (or a cell is a wall).
+
+    A breadth-first search from every cell at once: one dilation of all the reached sets per
+    step, ``O(diameter * (H W)^2)``.
+    """
+    walls = np.asarray(walls, bool)
+    height, width = walls.shape
+    cells = height * width
+    free = ~walls
+    dist = np.full((cells, height, width), -1, np.int32)
+    reached = np.zeros((cells, height, width), bool)
+    sources = np.flatnonzero(free.reshape(-1))
+    reached[sources, sources // width, sources % width] = True
+    dist[reached] = 0
+    frontier = reached.copy()
+    step = 0
+    while frontier.any():
+        step += 1
+        grown = np.zeros_like(frontier)
+        grown[:, 1:, :] |= frontier[:, :-1, :]
+        grown[:, :-1, :] |= frontier[:, 1:, :]
+        grown[:, :, 1:] |= frontier[:, :, :-1]
+        grown[:, :, :-1] |= frontier[:, :, 1:]
+        frontier = grown & free & ~reached
+        reached |= frontier
+        dist[frontier] = step
+    return dist.reshape(cells, cells)
+
+
+# ------------------------------------------------------------------------------- weights
+def preference_weights(items: np.ndarray, preference: np.ndarray) -> np.ndarray:
+    """Value ``(..., H, W)`` float64 of every cell's item under ``preference`` ``(K,)`` or
+    ``(..., K)`` (one per layout): ``w_k`` for an item of objective ``k``, 0 on empty cells.
+    ``items (..., H, W)`` holds 0 or ``k + 1`` (``EnvState.items``)."""
+    items = np.asarray(items)
+    w = np.asarray(preference, np.float64)
+    w = np.broadcast_to(w, (*items.shape[:-2], w.shape[-1]))
+    padded = np.concatenate([np.zeros((*w.shape[:-1], 1)), w], axis=-1)  # index 0: no item
+    flat = items.reshape(*items.shape[:-2], -1)
+    return np.take_along_axis(padded, flat, axis=-1).reshape(items.shape)
+
+
+def region_weights(
+    items: np.ndarray, region_map: np.ndarray, region_preferences: np.ndarray
+) -> np.ndarray:
+    """Value ``(..., H, W)`` float64 of every cell's item in the region-shift protocol (docs/spec.md
+    §4.5, as ``scenarios.region_shift_episodes`` scores it): an item of objective ``k`` in a
+    cell of region ``r`` is worth ``region_preferences[r, k]``."""
+    items = np.asarray(items)
+    region_map = np.asarray(region_map)
+    prefs = np.asarray(region_preferences, np.float64)  # (R, K)
+    padded = np.concatenate([np.zeros((prefs.shape[0], 1)), prefs], axis=1)  # (R, 1 + K)
+    return padded[np.broadcast_to(region_map, items.shape), items]
+
+
+# ------------------------------------------------------------------- the programme itself
+def _subsets_by_size(n: int) -> list[np.ndarray]:
+    """The subsets of ``n`` items as bit masks, grouped by size: entry ``m`` is ``(C(n, m),)``."""
+    subsets = np.arange(1 << n, dtype=np.int64)
+    sizes = np.bitwise_count(subsets) if hasattr(np, "bitwise_count") else _popcount(subsets)
+    order = np.argsort(sizes, kind="stable")
+    return np.split(subsets[order], np.cumsum([comb(n, m) for m in range(n)]))
+
+
+def _popcount(x: np.ndarray) -> np.ndarray:
+    """Number of set bits of every entry of ``x`` (numpy < 2.0 has no ``bitwise_count``)."""
+    count = np.zeros_like(x)
+    while x.any():
+        count += x & 1
+        x = x >> 1
+    return count
+
+
+def _held_karp(
+    start_dist: np.ndarray, item_dist: np.ndarray, values: np.ndarray, horizon: int
+) -> tuple[np.ndarray, list[list[int]]]:
+    """Best value ``(B,)`` and one best order (item indices) per layout of a batch.
+
+    Args:
+        start_dist: ``(B, n)`` steps from the start to each item.
+        item_dist: ``(B, n, n)`` steps from item ``i`` to item ``j``.
+        values: ``(B, n)`` positive item values.
+        horizon: ``T``.
+    """
+    batch, n = start_dist.shape
+    best = np.zeros(batch)
+    if n == 0:
+        return best, [[] for _ in range(batch)]
+    inf = horizon + 1  # "not within T"; a sum of two stays inside the dtype's range
+    if 2 * inf > np.iinfo(np.uint16).max:
+        raise ValueError(f"horizon {horizon} is too long for the programme (at most 32766)")
+    dtype = np.uint8 if 2 * inf <= np.iinfo(np.uint8).max else np.uint16
+    bits = 1 << np.arange(n)
+    d = np.minimum(item_dist, inf).astype(dtype)  # (B, n, n)
+    # f[b, j, S]: fewest steps that collect exactly S ending on j. Subsets on the last axis:
+    # the min-plus step below is then n^2 flat passes over a layer, ~10x faster in numpy
+    # than broadcasting over a trailing item axis.
+    f = np.full((batch, n, 1 << n), inf, dtype)
+    f[:, np.arange(n), bits] = np.minimum(start_dist, inf)
+    best_set = np.zeros(batch, np.int64)
+    everyone = np.arange(batch)
+    for size, layer in enumerate(_subsets_by_size(n)[1:], start=1):
+        rows = np.take(f, layer, axis=2)  # (B, n, L), C-contiguous (f[:, :, layer] is not)
+        reach = rows.min(1) <= horizon  # (B, L)
+        member = (layer[:, None] & bits) != 0  # (L, n)
+        set_values = np.where(reach, values @ member.T, -1.0)  # (B, L)
+        top = set_values.argmax(1)
+        better = set_values[everyone, top] > best
+        best = np.where(better, set_values[everyone, top], best)
+        best_set = np.where(better, layer[top], best_set)
+        alive = reach.any(0)  # sets no layout reaches within T are never extended
+        if size == n or not alive.any():
+            break
+        if not alive.all():  # a fresh gather: masking the last axis of rows is ~3x slower
+            layer = layer[alive]
+            rows = np.take(f, layer, axis=2)
+        out = np.empty((batch, layer.size), dtype)
+        tmp = np.empty_like(out)
+        for j in range(n):
+            # out[b, s] = min_i rows[b, i, s] + d[b, i, j]; (i not in S: rows is inf there)
+            np.add(rows[:, 0], d[:, 0, j, None], out=out)
+            for i in range(1, n):
+                np.add(rows[:, i], d[:, i, j, None], out=tmp)
+                np.minimum(out, tmp, out=out)
+            lacking = (layer & bits[j]) == 0  # extend each set by an item it lacks
+            f[:, j, layer[lacking] | bits[j]] = np.minimum(out[:, lacking], inf)
+    orders = [_backtrack(f[b], d[b], int(best_set[b]), bits) for b in range(batch)]
+    return best, orders
+
+
+def _backtrack(f: np.ndarray, d: np.ndarray, subset: int, bits: np.ndarray) -> list[int]:
+    """One order (item indices) that collects ``subset`` in ``min_j f[j, subset]`` steps, from
+    one layout's table ``f (n, 2^n)`` and distances ``d (n, n)``."""
+    if subset == 0:
+        return []
+    j = int(np.argmin(f[:, subset]))
+    order = [j]
+    while subset != bits[j]:
+        prev = subset ^ int(bits[j])
+        cost = f[:, prev].astype(np.int64) + d[:, j]
+        i = int(np.flatnonzero(cost == f[j, subset])[0])
+        subset, j = prev, i
+        order.append(j)
+    return order[::-1]
+
+
+def _step_towards(walls: np.ndarray, dist: np.ndarray, pos: int, target: int) -> tuple[int, int]:
+    """The first direction (0-3) whose neighbour of cell ``pos`` is one step nearer ``target``
+    along a shortest path, and that neighbour's cell."""
+    height, width = walls.shape
+    row, col = divmod(pos, width)
+    for direction, (dr, dc) in enumerate(_OFFSETS):
+        r, c = row + dr, col + dc
+        inside = 0 <= r < height and 0 <= c < width
+        if inside and not walls[r, c] and dist[r * width + c, target] == dist[pos, target] - 1:
+            return direction, r * width + c
+    raise AssertionError(f"no shortest-path step from cell {pos} towards cell {target}")
+
+
+def _walk(
+    walls: np.ndarray,
+    dist: np.ndarray,
+    start: int,
+    items: np.ndarray,
+    targets: list[int],
+    counts: np.ndarray,
+) -> list[int]:
+    """Actions that visit the cells ``targets`` in order along shortest paths. ``items``
+    (flat ``(H*W,)``) is copied; ``counts (K,)`` counts the items collected on the way."""
+    items = items.copy()
+    pos, actions = start, []
+    for target in targets:
+        while pos != target:
+            direction, pos = _step_towards(walls, dist, pos, target)
+            if items[pos] > 0:  # a collect enters the item's cell; a move would be blocked
+                counts[items[pos] - 1] += 1
+                items[pos] = 0
+                direction += 4
+            actions.append(direction)
+    return actions
+
+
+def optimal_plans(
+    walls: np.ndarray,
+    agent_pos: np.ndarray,
+    items: np.ndarray,
+    item_weights: np.ndarray,
+    horizon: int,
+    num_objectives: int | None = None,
+) -> OptimalPlans:
+    """The optimal return of each of ``E`` layouts within ``horizon`` steps, with a plan.
+
+    Args:
+        walls: ``(H, W)`` bool, shared by all layouts.
+        agent_pos: ``(E, 2)`` the agent's (row, column) at the start.
+        items: ``(E, H, W)`` 0 or ``k + 1`` for an item of objective ``k`` (``EnvState.items``).
+        item_weights: ``(E, H, W)`` the value of each cell's item (``preference_weights``,
+            ``region_weights``); ``>= 0``, ignored on cells without an item.
+        horizon: ``T``, the number of steps.
+        num_objectives: ``K`` for ``objective_counts`` (default: the largest item kind).
+
+    Returns ``OptimalPlans`` with leading shape ``(E,)``.
+    """
+    walls = np.asarray(walls, bool)
+    agent_pos = np.asarray(agent_pos, np.int64).reshape(-1, 2)
+    items = np.asarray(items, np.int64).reshape(-1, *walls.shape)
+    weights = np.asarray(item_weights, np.float64).reshape(items.shape)
+    num_layouts = items.shape[0]
+    horizon = int(horizon)
+    if horizon < 0:
+        raise ValueError(f"horizon must be >= 0, got {horizon}")
+    if agent_pos.shape[0] != num_layouts:
+        raise ValueError(f"{agent_pos.shape[0]} agent positions for {num_layouts} layouts")
+    weights = np.where(items > 0, weights, 0.0)
+    if not np.isfinite(weights).all() or (weights < 0).any():
+        raise ValueError(
+            "item weights must be finite and >= 0 (an item of negative value would block the "
+            "path: the programme's exactness needs collecting to never hurt)"
+        )
+    if num_objectives is None:
+        num_objectives = max(int(items.max(initial=0)), 1)
+    width = walls.shape[1]
+    dist = cell_distances(walls)
+    reach = np.where(dist < 0, horizon + 1, dist)  # unreachable: never within T
+    start = agent_pos[:, 0] * width + agent_pos[:, 1]  # (E,)
+    flat_items = items.reshape(num_layouts, -1)
+    flat_weights = weights.reshape(num_layouts, -1)
+
+    # the items worth visiting: positive value, within T of the start (docstring, point 5)
+    wanted = (flat_weights > 0) & (reach[start] <= horizon)  # (E, H*W)
+    cells = [np.flatnonzero(row) for row in wanted]
+    sizes = np.array([len(c) for c in cells])
+    if sizes.max(initial=0) > MAX_ITEMS:
+        raise ValueError(
+            f"a layout has {sizes.max()} items of positive value within reach; the exact "
+            f"programme takes 2^n n^2 steps and is limited to n <= {MAX_ITEMS}"
+        )
+    returns = np.zeros(num_layouts)
+    orders: list[list[int]] = [[] for _ in range(num_layouts)]
+    for n in map(int, np.unique(sizes)):
+        group = np.flatnonzero(sizes == n)
+        # f (up to 2 bytes an entry) and the widest layer's temporaries
+        per_layout = (1 << n) * n * 2 + 16 * comb(n, n // 2) * n
+        chunk = max(1, _MEMORY_BUDGET // max(per_layout, 1))
+        for first in range(0, len(group), chunk):
+            index = group[first : first + chunk]
+            item_cells = np.stack([cells[e] for e in index]).reshape(len(index), n)
+            start_dist = reach[start[index, None], item_cells]  # (B, n)
+            item_dist = reach[item_cells[:, :, None], item_cells[:, None, :]]  # (B, n, n)
+            values = np.take_along_axis(flat_weights[index], item_cells, axis=1)
+            best, best_orders = _held_karp(start_dist, item_dist, values, horizon)
+            returns[index] = best
+            for e, order in zip(index, best_orders, strict=True):
+                orders[e] = [int(cells[e][i]) for i in order]
+
+    counts = np.zeros((num_layouts, num_objectives), np.int32)
+    actions = np.full((num_layouts, horizon), -1, np.int32)
+    num_steps = np.zeros(num_layouts, np.int32)
+    for e in range(num_layouts):
+        plan = _walk(walls, dist, int(start[e]), flat_items[e], orders[e], counts[e])
+        actions[e, : len(plan)] = plan
+        num_steps[e] = len(plan)
+    return OptimalPlans(returns, counts, actions, num_steps)
+
+
+def optimal_returns(
+    walls: np.ndarray,
+    agent_pos: np.ndarray,
+    items: np.ndarray,
+    item_weights: np.ndarray,
+    horizon: int,
+) -> np.ndarray:
+    """The optimal return ``(E,)`` of each layout (``optimal_plans`` without the plans'
+    fields; same arguments)."""
+    return optimal_plans(walls, agent_pos, items, item_weights, horizon).returns
+
+
+# --------------------------------------------------------------- the episodes a policy plays
+def evaluation_reset_keys(
+    key: jax.Array, num_preferences: int, num_episodes: int, first_index: int = 0
+) -> jax.Array:
+    """Reset keys ``(P, E, 2)`` of the episodes ``evaluation.rollout.evaluate`` plays: episode
+    ``e`` at preference ``p`` resets with the first half of ``split(fold_in(key, (first_index
+    + p) * E + e))``."""
+    index = (first_index + np.arange(num_preferences))[:, None] * num_episodes + np.arange(
+        num_episodes
+    )
+    flat = jax.vmap(lambda i: jax.random.split(jax.random.fold_in(key, i))[0])(index.reshape(-1))
+    return flat.reshape(num_preferences, num_episodes, *flat.shape[1:])
+
+
+def scenario_reset_keys(key: jax.Array, num_episodes: int) -> jax.Array:
+    """Reset keys ``(E, 2)`` of the episodes of ``scenarios.time_shift_rewards`` and
+    ``scenarios.region_shift_episodes``: the first half of ``split(split(key, E)[e])``."""
+    return jax.vmap(lambda k: jax.random.split(k)[0])(jax.random.split(key, num_episodes))
+
+
+def reset_states(env: GatheringEnv, params: EnvParams, reset_keys: jax.Array) -> EnvState:
+    """The initial states of the episodes reset with ``reset_keys (..., 2)`` (leaves with the
+    keys' leading shape)."""
+    if jax.dtypes.issubdtype(reset_keys.dtype, jax.dtypes.prng_key):  # typed: as raw data
+        reset_keys = jax.random.key_data(reset_keys)
+    keys = np.asarray(reset_keys)
+    batch = keys.shape[:-1]
+    states = _reset_batch(env, keys.reshape(-1, keys.shape[-1]), params)
+    return jax.tree.map(lambda x: np.asarray(x).reshape(*batch, *x.shape[1:]), states)
+
+
+@partial(jax.jit, static_argnums=0)
+def _reset_batch(env: GatheringEnv, keys: jax.Array, params: EnvParams) -> EnvState:
+    """``env.reset`` over keys ``(N, 2)``; compiled once per environment and batch size."""
+    return jax.vmap(env.reset, in_axes=(0, None))(keys, params)[1]
+
+
+def optimum_of_episodes(
+    env: GatheringEnv,
+    params: EnvParams,
+    episodes: EnvState | jax.Array,
+    preferences=None,
+    horizon: int | None = None,
+    region_preferences=None,
+) -> OptimalPlans:
+    """The optimum of the episodes a policy played, with one optimal plan each.
+
+    Args:
+        env, params: a gathering environment (``gpbppo.make``).
+        episodes: initial states (an ``EnvState`` with leading shape ``batch``) or their reset
+            keys ``(*batch, 2)`` (``evaluation_reset_keys``, ``scenario_reset_keys``).
+        preferences: ``(K,)`` or ``(*batch, K)`` (broadcast), each on the simplex; the item
+            of objective ``k`` is worth ``w_k``. Leave out with ``region_preferences``.
+        horizon: steps per episode (default ``params.max_steps``; the shifting-preference
+            protocols run longer, e.g. 30 on gather-2obj).
+        region_preferences: ``(R, K)``, one preference per region of ``params.region_map``
+            (the region shift's, docs/spec.md §4.5; ``scenarios.region_preferences(env_id)`` for the
+            presets): an item is worth its objective's weight in its cell's region.
+
+    Returns ``OptimalPlans`` with leading shape ``batch``.
+    """
+    if not isinstance(env, GatheringEnv):
+        raise ValueError(
+            f"the exact optimum is defined for the gathering grids, not {type(env).__name__}"
+        )
+    states = episodes if isinstance(episodes, EnvState) else reset_states(env, params, episodes)
+    items = np.asarray(states.items)
+    agent_pos = np.asarray(states.agent_pos)
+    batch = items.shape[:-2]
+    horizon = int(params.max_steps) if horizon is None else int(horizon)
+    if (preferences is None) == (region_preferences is None):
+        raise ValueError("give preferences or region_preferences (one of the two)")
+    if region_preferences is not None:
+        region_map = np.asarray(params.region_map)
+        prefs = np.asarray(region_preferences, np.float64)
+        num_regions = int(region_map.max()) + 1
+        if prefs.ndim != 2 or prefs.shape[0] != num_regions:
+            raise ValueError(
+                f"region_preferences has shape {prefs.shape}, expected ({num_regions}, "
+                f"{env.num_objectives}): one preference per region"
+            )
+        for r, row in enumerate(prefs):
+            validate_preference(row, env.num_objectives, name=f"region {r} preference")
+        weights = region_weights(items, region_map, prefs)
+    else:
+        w = np.asarray(preferences, np.float64)
+        for row in w.reshape(-1, w.shape[-1]):
+            validate_preference(row, env.num_objectives)
+        weights = preference_weights(items, w)
+    plans = optimal_plans(
+        np.asarray(params.walls),
+        agent_pos.reshape(-1, 2),
+        items.reshape(-1, *items.shape[-2:]),
+        weights.reshape(-1, *items.shape[-2:]),
+        horizon,
+        num_objectives=env.num_objectives,
+    )
+    return OptimalPlans(
+        returns=plans.returns.reshape(batch),
+        objective_counts=plans.objective_counts.reshape(*batch, -1),
+        actions=plans.actions.reshape(*batch, horizon),
+        num_steps=plans.num_steps.reshape(batch),
+    )
