@@ -34,9 +34,10 @@ ROOT = "gpbppo"
 LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     (
         0,
-        "foundations: pytrees, version, files, results files, reference numbers",
+        "foundations: pytrees, version, files, results files, reference numbers, compile cache",
         (
             "gpbppo._version",
+            "gpbppo.compilation_cache",
             "gpbppo.struct",
             "gpbppo.files",
             "gpbppo.results_io",

@@ -1,3 +1,10 @@
+import os
+
+# no persistent compilation cache in the tests (nothing written to the home directory; every
+# process, subprocesses and Ray workers included, compiles as before): tests/test_startup.py
+# turns it on in a temporary folder where it tests the cache
+os.environ["GPBPPO_COMPILATION_CACHE"] = "0"
+
 import jax
 import jax.numpy as jnp
 import numpy as np

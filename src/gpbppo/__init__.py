@@ -3,7 +3,8 @@
 The public names below are loaded on first use (PEP 562), so ``import gpbppo`` (and
 ``import gpbppo.envs``) stays light: the environments without flax, optax or the trainer.
 Importing the package registers the gathering variants with Gymnasium when it is installed
-(``gymnasium.make("gpbppo/gather-2obj-v0")``).
+(``gymnasium.make("gpbppo/gather-2obj-v0")``) and imports no JAX, so ``gpbppo --help`` answers
+at once.
 """
 
 from __future__ import annotations
@@ -45,9 +46,18 @@ def __dir__() -> list[str]:
     return sorted({*globals(), *_EXPORTS})
 
 
-try:  # Gymnasium is optional: with it, gpbppo/<id> ids are registered for gymnasium.make
-    from gpbppo.envs.gym_env import register_gymnasium_envs
-except ImportError:
-    pass
-else:
-    register_gymnasium_envs()
+def _register_gymnasium_envs() -> None:
+    """Gymnasium is optional: with it, the gpbppo/<id> ids are registered for gymnasium.make.
+
+    By string entry points, from a module that imports no JAX: ``gpbppo --help`` pays for
+    Gymnasium's import (about 0.1 s), not for JAX's."""
+    import contextlib
+
+    from gpbppo.envs.gym_registration import register_gymnasium_envs
+
+    with contextlib.suppress(ImportError):  # raised when Gymnasium is not installed
+        register_gymnasium_envs()
+
+
+_register_gymnasium_envs()
+del _register_gymnasium_envs

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from gpbppo import compilation_cache
 from gpbppo._version import __version__
 from gpbppo.checkpoint import (
     checkpoint_name,
@@ -170,6 +171,7 @@ def train(
     that update's row. The environment is built once, by the trainer, and the config validated
     against it. Returns the trained ``Policy``.
     """
+    compilation_cache.enable()  # before the first compile (GPBPPO_COMPILATION_CACHE=0: off)
     if eval_every < 0 or (eval_every and evaluate is None):
         raise ValueError(f"eval_every={eval_every} needs an evaluate function (and must be >= 0)")
     if not eval_every:
@@ -302,6 +304,7 @@ def _train_stacked(
     progress: bool,
 ) -> list[Policy]:
     """Runs that differ only in key and fixed preference, stacked and trained together."""
+    compilation_cache.enable()  # before the first compile (GPBPPO_COMPILATION_CACHE=0: off)
     ppo = make_trainer(configs[0])
     total = ppo.config.num_updates
     finished = []

@@ -59,6 +59,49 @@ def test_evaluate_table_defaults_to_selected_preferences(trained):
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert "[0.53,0.47]" in result.stdout and len(lines) == 12  # title, header, 10 rows
+    assert "the exact optimum of these same episodes" in lines[0]
+    assert "optimum" in lines[1] and "% optimum" in lines[1] and "ceiling" not in lines[1]
+
+
+def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
+    prefs = ["--preference", "0.7,0.3", "--preference", "1,0", "--episodes", "20"]
+    assert main(["evaluate", str(trained), *prefs, "--seed", "3", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["results"]
+    for row in rows:
+        assert 0 < row["optimum_mean"] <= 6 and row["optimum_std"] >= 0
+        assert row["fraction_of_optimum"] <= 1 + 1e-6
+        assert row["fraction_of_optimum"] == pytest.approx(row["return_mean"] / row["optimum_mean"])
+        assert row["fraction_of_optimum_se"] >= 0
+        assert row["items_mean"] == pytest.approx(row["objective_means"])
+        assert len(row["optimum_items_mean"]) == 2
+    # `gpbppo optimum` at the same preferences, episodes and seed: the same layouts
+    assert main(["optimum", "--env", "gather-2obj", *prefs, "--seed", "3", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["horizon"] == 25 and report["seconds"] >= 0
+    for row, alone in zip(rows, report["results"], strict=True):
+        assert alone["preference"] == row["preference"]
+        assert alone["optimum_mean"] == pytest.approx(row["optimum_mean"], abs=1e-9)
+        assert alone["optimum_items_mean"] == pytest.approx(row["optimum_items_mean"])
+
+
+def test_optimum_table_and_its_errors(capsys):
+    args = ["optimum", "--preference", "0.5,0.5", "--preference", "0,1", "--episodes", "10"]
+    assert main(args) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "gather-2obj-v0: the exact optimum" in lines[0] and "seconds" in lines[1]
+    assert [line.split()[0] for line in lines[2:4]] == ["[0.5,0.5]", "[0,1]"]
+    assert len(lines) == 5 and lines[4].startswith("computed in")
+    assert main(["optimum", "--env", "gather-3obj", "--episodes", "2"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 2 + 8 + 1  # its 8 selected preferences
+    for bad, message in [
+        (["--preference", "0.5,0.6"], "sums to 1.1"),
+        (["--preference", "0.2,0.3,0.5"], "has 3 entries"),
+        (["--env", "deep-sea-treasure-v0"], "defined for the gathering grids"),
+        (["--env", "gather-9obj"], "unknown environment id 'gather-9obj'"),
+    ]:
+        assert main(["optimum", *bad]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
 def test_play_prints_frames_and_saves_gif(trained, tmp_path):
@@ -127,6 +170,16 @@ def test_eval_front_and_region_shift_commands(trained, tmp_path, capsys):
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "L=1" in out and "L=5" in out and (tmp_path / "region_shift.csv").is_file()
+
+
+def test_eval_compare_prints_the_paired_optimum(trained, tmp_path, capsys):
+    assert main(["eval", "compare", str(trained), "--episodes", "4", "--out", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "the exact optimum of each method's own episodes" in lines[0]
+    rows = [line for line in lines if line.startswith("[")]
+    assert len(rows) == 10 and all("% of it, items" in line for line in rows)
+    header = (tmp_path / "compare.csv").read_text().splitlines()[0].split(",")
+    assert {"optimum_mean", "fraction_of_optimum", "fraction_of_optimum_se"} <= set(header)
 
 
 def test_eval_argument_errors(trained, tmp_path, capsys):

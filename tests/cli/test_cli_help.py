@@ -17,6 +17,7 @@ COMMANDS = {
     "quickstart",
     "train",
     "evaluate",
+    "optimum",
     "play",
     "eval",
     "record",

@@ -14,6 +14,7 @@ import gpbppo
 from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv, parse_layout
 from gpbppo.evaluation.optimum import (
     cell_distances,
+    evaluation_episode_keys,
     evaluation_reset_keys,
     optimal_plans,
     optimal_returns,
@@ -364,6 +365,18 @@ def item_above(states):
         axis=-1,
     )[..., 0]
     return np.where(rows > 0, above, 0)
+
+
+def test_evaluation_episode_keys_follow_the_spec_formula():
+    """docs/spec.md §4: episode ``e`` at preference index ``p`` of ``E`` per preference is
+    ``fold_in(key, p E + e)`` (``p`` counted from ``first_index``)."""
+    key = jax.random.PRNGKey(11)
+    keys = evaluation_episode_keys(key, 3, 5, first_index=2)
+    assert keys.shape == (3, 5, 2)
+    for p, e in [(0, 0), (1, 3), (2, 4)]:
+        np.testing.assert_array_equal(keys[p, e], jax.random.fold_in(key, (2 + p) * 5 + e))
+    reset = evaluation_reset_keys(key, 3, 5, first_index=2)
+    np.testing.assert_array_equal(reset[1, 3], jax.random.split(keys[1, 3])[0])
 
 
 def test_evaluation_reset_keys_are_the_episodes_evaluate_plays():

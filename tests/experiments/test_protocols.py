@@ -5,14 +5,16 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from gpbppo.evaluation.optimum import evaluation_reset_keys, optimum_of_episodes
 from gpbppo.evaluation.stats import holm, paired_comparisons
 from gpbppo.experiments import protocols
+from gpbppo.experiments.report import compare_table
 from gpbppo.networks import init_params
 from gpbppo.policy import policy_from_params
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
 from gpbppo.preferences import SELECTED_PREFERENCES
-from gpbppo.results_io import read_csv, read_json
+from gpbppo.results_io import read_csv, read_json, vector, write_csv
 
 
 def random_policy(env_id="gather-2obj", seed=0, preference=None):
@@ -52,6 +54,45 @@ def test_compare_with_baselines(gpb2, tmp_path):
     assert len([m for m in methods if m[1] == "ppo"]) == 2
     assert rows[0]["ceiling"] == 5.99
     assert (tmp_path / "compare.csv").is_file()
+    # each method beside the optimum of the episodes it played: GPB PPO plays the episodes of
+    # preference index p, a standard-PPO run those of index 0 (docs/spec.md §4.2)
+    env, params, key = gpb2.env, gpb2.env_params, jax.random.PRNGKey(0)
+    csv_rows = read_csv(tmp_path / "compare.csv")
+    columns = set(csv_rows[0])
+    assert {"return_mean", "return_std", "ceiling", "fraction_of_ceiling"} <= columns
+    paired = {"optimum_mean", "optimum_std", "fraction_of_optimum", "fraction_of_optimum_se"}
+    items = {"items_mean_0", "items_mean_1", "optimum_items_mean_0", "optimum_items_mean_1"}
+    assert paired | items <= columns
+    gpb_layouts = evaluation_reset_keys(key, 10, 8)
+    prefs = np.asarray(SELECTED_PREFERENCES[2], np.float32)
+    gpb_optimum = optimum_of_episodes(env, params, gpb_layouts, prefs[:, None]).returns
+    for row in csv_rows:
+        p = [tuple(w) for w in prefs.tolist()].index(tuple(vector(row, "preference")))
+        if row["method"] == "gpb":
+            optimum = gpb_optimum[p]
+        else:
+            optimum = optimum_of_episodes(env, params, gpb_layouts[0], prefs[p]).returns
+            # the same layouts as GPB PPO's only at the first preference
+            assert (optimum.mean() == pytest.approx(gpb_optimum[p].mean())) == (p == 0)
+        assert row["optimum_mean"] == pytest.approx(optimum.mean(), abs=1e-9)
+        assert row["fraction_of_optimum"] == pytest.approx(row["return_mean"] / optimum.mean())
+        assert 0 <= row["fraction_of_optimum"] <= 1 + 1e-6 and row["fraction_of_optimum_se"] > 0
+        assert sum(vector(row, "items_mean")) <= 25  # one item per step at most
+    meta = read_json(tmp_path / "compare.json")
+    assert set(meta["mean_fraction_of_optimum"]) == {"gpb", "ppo"}
+    # the report's table: each method's paired fraction; a file of before the optimum columns
+    # still gives the table of the ceilings
+    table = compare_table(tmp_path, "gather-2obj")
+    assert "GPB / optimum" in table[0] and len(table) == 2 + 10 + 2
+    ppo = csv_rows[3]  # [0.9,0.1]: gpb then ppo, after the two rows of [1,0]
+    assert ppo["method"] == "ppo" and ppo["preference_0"] == pytest.approx(0.9)
+    fraction, se = 100 * ppo["fraction_of_optimum"], 100 * ppo["fraction_of_optimum_se"]
+    assert table[3].split(" | ")[4] == f"{fraction:.1f} ± {se:.1f}%"
+    before = ["preference_0", "preference_1", "method", "episodes", "return_mean"]
+    before += ["return_std", "ceiling", "fraction_of_ceiling"]
+    write_csv(tmp_path / "compare.csv", [{k: r[k] for k in before} for r in csv_rows])
+    old = compare_table(tmp_path, "gather-2obj")
+    assert "GPB / ceiling" in old[0] and old[2].startswith("| [1,0] | 5.99 | 5.99 | 5.98 |")
 
 
 def test_granularity_statistics(tmp_path):

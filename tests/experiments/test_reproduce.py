@@ -36,7 +36,8 @@ def test_report_has_every_table_and_figure(study):
         "Region-dependent",
     ):
         assert heading in text
-    assert "| [0.5,0.5] | 5.59 | 5.40 | 5.55 |" in text  # ceiling and thesis beside ours
+    assert "| [0.5,0.5] | 5.40 | 5.55 |" in text  # the thesis beside ours
+    assert "GPB / optimum" in text  # each method against the optimum of its own episodes
     for name in ("front.png", "compare.png", "granularity.png", "time_shift_P6.png"):
         assert (out / "figures" / name).stat().st_size > 1000
     assert len(list((out / "models").glob("ppo-*"))) == 10

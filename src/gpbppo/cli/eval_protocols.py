@@ -98,10 +98,23 @@ def run_compare(args: argparse.Namespace, load: Callable, out: Path) -> None:
     from gpbppo.preferences import format_preference
 
     rows = protocols.compare(load(args.run), _baselines(args.ppo), out, args.episodes, args.seed)
+    print(
+        "optimum: the exact optimum of each method's own episodes (docs/spec.md §5.3); "
+        "% of it: paired, ± its standard error"
+    )
     for r in rows:
+        paired = ""
+        if r.get("fraction_of_optimum") is not None:
+            se = r["fraction_of_optimum_se"]
+            paired = (
+                f", optimum {r['optimum_mean']:.2f}, {100 * r['fraction_of_optimum']:.1f}"
+                + ("" if se is None else f" ± {100 * se:.1f}")
+                + "% of it, items "
+                + " ".join(f"{v:.2f}" for v in r["items_mean"])
+            )
         print(
             f"{format_preference(r['preference']):<16} {r['method']:<4} "
-            f"{r['return_mean']:.2f} ± {r['return_std']:.2f}"
+            f"{r['return_mean']:.2f} ± {r['return_std']:.2f}{paired}"
         )
 
 

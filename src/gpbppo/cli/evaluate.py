@@ -1,5 +1,6 @@
-"""``gpbppo evaluate`` and ``gpbppo play``: a trained run's return at chosen preferences, and
-one episode drawn in the terminal."""
+"""``gpbppo evaluate``, ``gpbppo optimum`` and ``gpbppo play``: a trained run's return at
+chosen preferences beside the optimum of the same episodes, the optimum alone on fresh
+layouts, and one episode drawn in the terminal."""
 
 from __future__ import annotations
 
@@ -9,19 +10,31 @@ import time
 
 from gpbppo.cli.common import gathering_policy, nonnegative_int, positive_int
 
+QUALITY_NOTE = (
+    "optimum: the exact optimum of these same episodes (docs/spec.md §5.3), the quality "
+    "measure; the §5.2 ceilings were measured on other layouts"
+)
+
 
 def evaluation_rows(policy, prefs, episodes: int, seed: int, greedy: bool, progress: bool):
-    """``evaluate(...).summary()`` with each preference's ceiling, the fraction of it reached
-    and the thesis' GPB PPO figure (``None`` where there is none)."""
+    """``evaluate(...).summary()`` with, per preference, the optimum of the very episodes
+    played and the paired fraction of it reached (``evaluation.paired.paired_summary``), the
+    docs/spec.md §5.2 ceiling and the fraction of it (``None`` where none is tabulated; kept
+    for old readers of ``--json``) and the thesis' GPB PPO figure (``None`` where there is
+    none)."""
     import jax
 
+    from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
     from gpbppo.evaluation.rollout import evaluate
     from gpbppo.reference import ceiling, thesis_gpb
 
-    results = evaluate(
-        policy, prefs, episodes, jax.random.PRNGKey(seed), greedy=greedy, progress=progress
-    )
+    key = jax.random.PRNGKey(seed)
+    results = evaluate(policy, prefs, episodes, key, greedy=greedy, progress=progress)
     rows = results.summary()
+    optimum = evaluation_optimum(policy, results, key)
+    if optimum is not None:
+        for row, paired in zip(rows, paired_summary(results, optimum), strict=True):
+            row.update(paired)
     for row in rows:
         bound = ceiling(policy.env_id, row["preference"])
         row["ceiling"] = bound
@@ -31,23 +44,31 @@ def evaluation_rows(policy, prefs, episodes: int, seed: int, greedy: bool, progr
     return rows
 
 
+def _percent(fraction, se=None) -> str:
+    if fraction is None:
+        return "-"
+    return f"{100 * fraction:.1f}" + ("" if se is None else f" ± {100 * se:.1f}")
+
+
 def print_table(rows: list[dict]) -> None:
-    """``evaluation_rows`` as a table: one line per preference."""
+    """``evaluation_rows`` as a table: one line per preference (the return's mean ± std, the
+    mean optimum of the same episodes, the paired % of it ± its standard error, the mean
+    items collected per objective and the thesis' GPB PPO figure)."""
     from gpbppo.preferences import format_preference
 
     print(
-        f"{'preference':<16} {'return':>14} {'objectives':>22} {'ceiling':>8} "
-        f"{'% ceil':>7} {'thesis':>7}"
+        f"{'preference':<16} {'return':>13} {'optimum':>8} {'% optimum':>12} "
+        f"{'items per objective':>20} {'thesis':>7}"
     )
     for row in rows:
-        objectives = " ".join(f"{m:.2f}" for m in row["objective_means"])
-        bound = f"{row['ceiling']:.2f}" if row["ceiling"] else "-"
-        frac = f"{100 * row['fraction_of_ceiling']:.1f}" if row["ceiling"] else "-"
+        items = " ".join(f"{m:.2f}" for m in row["objective_means"])
+        optimum = f"{row['optimum_mean']:.2f}" if "optimum_mean" in row else "-"
+        frac = _percent(row.get("fraction_of_optimum"), row.get("fraction_of_optimum_se"))
         thesis = f"{row['thesis_gpb']:.2f}" if row["thesis_gpb"] else "-"
         ret = f"{row['return_mean']:.2f} ± {row['return_std']:.2f}"
         print(
-            f"{format_preference(row['preference']):<16} {ret:>14} {objectives:>22} "
-            f"{bound:>8} {frac:>7} {thesis:>7}"
+            f"{format_preference(row['preference']):<16} {ret:>13} {optimum:>8} {frac:>12} "
+            f"{items:>20} {thesis:>7}"
         )
 
 
@@ -86,7 +107,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         print(
             f"{policy.env_id}, {args.episodes} episodes per preference"
-            f"{' (greedy)' if args.greedy else ''}"
+            f"{' (greedy)' if args.greedy else ''}; {QUALITY_NOTE}"
         )
         print_table(rows)
     return 0
@@ -150,6 +171,93 @@ def _evaluate_mo(args: argparse.Namespace, policy) -> int:
     return 0
 
 
+def optimum_rows(env_id: str, prefs, episodes: int, seed: int) -> list[dict]:
+    """The mean optimum (± its standard error) at each preference of ``prefs (P, K)`` over
+    ``episodes`` layouts per preference: the layouts ``evaluate`` draws for ``seed`` (episode
+    ``e`` at the preference of index ``p``: ``optimum.evaluation_reset_keys``), so they are
+    the ``optimum_mean`` of ``gpbppo evaluate --seed`` at the same preference list. Each row
+    also holds the optimal plans' mean items per objective and the seconds it took."""
+    import jax
+    import numpy as np
+
+    from gpbppo.envs.registry import make
+    from gpbppo.evaluation.optimum import evaluation_reset_keys, optimum_of_episodes, reset_states
+
+    env, params = make(env_id)
+    prefs = np.asarray(prefs, np.float32)
+    keys = evaluation_reset_keys(jax.random.PRNGKey(seed), len(prefs), episodes)
+    states = reset_states(env, params, keys)  # leaves (P, E, ...)
+    rows = []
+    for p, w in enumerate(prefs):
+        start = time.perf_counter()
+        layouts = jax.tree.map(lambda x, p=p: x[p], states)
+        plans = optimum_of_episodes(env, params, layouts, w)
+        returns = plans.returns
+        rows.append(
+            {
+                "preference": [round(float(v), 6) for v in w],
+                "episodes": episodes,
+                "optimum_mean": float(returns.mean()),
+                "optimum_std": float(returns.std()),
+                "optimum_se": float(returns.std(ddof=1) / np.sqrt(episodes))
+                if episodes > 1
+                else None,
+                "optimum_items_mean": [float(v) for v in plans.objective_counts.mean(0)],
+                "seconds": time.perf_counter() - start,
+            }
+        )
+    return rows
+
+
+def cmd_optimum(args: argparse.Namespace) -> int:
+    from gpbppo.envs.registry import canonical_id, is_gathering, make
+    from gpbppo.preferences import SELECTED_PREFERENCES, format_preference, parse_preference
+
+    env_id = canonical_id(args.env)
+    if not is_gathering(env_id):
+        raise ValueError(
+            f"the exact optimum is defined for the gathering grids (gather-2obj, gather-3obj), "
+            f"not {args.env}"
+        )
+    env, params = make(env_id)
+    k = env.num_objectives
+    if args.preference:
+        prefs = [parse_preference(p, k) for p in args.preference]
+    elif k in SELECTED_PREFERENCES:
+        prefs = list(SELECTED_PREFERENCES[k])
+    else:
+        raise ValueError("give --preference for an environment without selected preferences")
+    start = time.perf_counter()
+    rows = optimum_rows(env_id, prefs, args.episodes, args.seed)
+    seconds = time.perf_counter() - start
+    horizon = int(params.max_steps)
+    if args.json:
+        report = {
+            "env_id": env_id,
+            "episodes": args.episodes,
+            "seed": args.seed,
+            "horizon": horizon,
+            "seconds": seconds,
+            "results": rows,
+        }
+        print(json.dumps(report, indent=2))
+        return 0
+    print(
+        f"{env_id}: the exact optimum (docs/spec.md §5.3) of {args.episodes} layouts per "
+        f"preference, horizon {horizon} (the layouts `gpbppo evaluate --seed {args.seed}` plays)"
+    )
+    print(f"{'preference':<18} {'optimum':>15} {'items per objective':>20} {'seconds':>8}")
+    for row in rows:
+        se = "" if row["optimum_se"] is None else f" ± {row['optimum_se']:.3f}"
+        items = " ".join(f"{m:.2f}" for m in row["optimum_items_mean"])
+        print(
+            f"{format_preference(row['preference']):<18} {row['optimum_mean']:>8.3f}{se:<7} "
+            f"{items:>20} {row['seconds']:>8.2f}"
+        )
+    print(f"computed in {seconds:.1f}s")
+    return 0
+
+
 def cmd_play(args: argparse.Namespace) -> int:
     from gpbppo.play import play_episode, save_gif
     from gpbppo.preferences import format_preference, parse_preference
@@ -175,7 +283,7 @@ def cmd_play(args: argparse.Namespace) -> int:
 
 
 def add_parsers(sub) -> None:
-    """Add ``evaluate`` and ``play`` to the ``gpbppo`` subparsers."""
+    """Add ``evaluate``, ``optimum`` and ``play`` to the ``gpbppo`` subparsers."""
     e = sub.add_parser(
         "evaluate",
         help="mean ± std of return and objective rewards (HV and EUM on MO-Gymnasium envs)",
@@ -211,6 +319,25 @@ def add_parsers(sub) -> None:
     e.add_argument("--greedy", action="store_true", help="take the most likely action")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
+
+    o = sub.add_parser(
+        "optimum",
+        help="the exact optimum's mean at preferences, on freshly drawn layouts",
+        description="The mean exact optimum (docs/spec.md §5.3: the best return any policy can "
+        "reach, per layout) ± its standard error at each preference (default: the selected "
+        "preferences of the environment), over the layouts `gpbppo evaluate --seed` draws.",
+    )
+    o.add_argument("--env", default="gather-2obj", help="a gathering environment id")
+    o.add_argument(
+        "--preference",
+        action="append",
+        default=None,
+        help="preference such as 0.7,0.3 (repeatable)",
+    )
+    o.add_argument("--episodes", type=positive_int, default=1000, help="layouts per preference")
+    o.add_argument("--seed", type=nonnegative_int, default=0)
+    o.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    o.set_defaults(func=cmd_optimum)
 
     p = sub.add_parser(
         "play",

@@ -111,7 +111,7 @@ def _trackers(args: argparse.Namespace, run: Path, config):
 
 
 def cmd_quickstart(args: argparse.Namespace) -> int:
-    from gpbppo.cli.evaluate import evaluation_rows, print_table
+    from gpbppo.cli.evaluate import QUALITY_NOTE, evaluation_rows, print_table
     from gpbppo.policy import load_policy
     from gpbppo.ppo.config import PPOConfig
     from gpbppo.preferences import SELECTED_PREFERENCES
@@ -132,16 +132,21 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     train(config, seed=args.seed, out=out, progress=not args.quiet)
     print(f"    trained in {time.perf_counter() - start:.0f}s")
     policy = load_policy(out)
-    print(f"2/2 evaluating at the thesis' 10 preferences, {args.episodes} episodes each")
+    print(
+        f"2/2 evaluating at the thesis' 10 preferences, {args.episodes} episodes each; "
+        f"{QUALITY_NOTE}"
+    )
     rows = evaluation_rows(
         policy, SELECTED_PREFERENCES[2], args.episodes, args.seed, False, progress=not args.quiet
     )
     print_table(rows)
-    mean_frac = sum(r["fraction_of_ceiling"] for r in rows) / len(rows)
+    # the mean of the paired fractions: each preference's return over its own episodes' optimum
+    fractions = [r["fraction_of_optimum"] for r in rows if r["fraction_of_optimum"] is not None]
+    mean_frac = sum(fractions) / max(len(fractions), 1)
     print(
         f"mean return {sum(r['return_mean'] for r in rows) / len(rows):.2f}, "
-        f"{100 * mean_frac:.1f}% of the ceiling on average (the thesis trains 9e6 steps; "
-        f"try `gpbppo train --steps 9e6`). Checkpoint: {out}"
+        f"{100 * mean_frac:.1f}% of the optimum of the same episodes on average (the thesis "
+        f"trains 9e6 steps; try `gpbppo train --steps 9e6`). Checkpoint: {out}"
     )
     (out / "quickstart.json").write_text(json.dumps(rows, indent=2))
     return 0
@@ -153,7 +158,8 @@ def add_parsers(sub) -> None:
         "quickstart",
         help="train GPB PPO briefly on gather-2obj and evaluate it",
         description="Train GPB PPO on gather-2obj (a few minutes on 2 CPU cores) "
-        "and print its return at the thesis' 10 preferences beside the ceiling.",
+        "and print its return at the thesis' 10 preferences beside the exact optimum of the "
+        "same episodes and the fraction of it reached.",
     )
     add_config_option(q, "total_steps", "--steps", default=500_000)
     add_config_option(q, "num_envs", "--num-envs")

@@ -2,11 +2,11 @@
 
 ``GatheringGymEnv`` runs the library's own JAX dynamics one step at a time on the host: a
 vector reward ``(K,)`` with its ``reward_space``, ``render_mode`` ``"rgb_array"`` or ``"ansi"``,
-and seeding through ``reset(seed=...)``. ``register_gymnasium_envs`` (called by ``import
-gpbppo`` when Gymnasium is installed) registers ``gpbppo/gather-2obj-v0`` and
-``gpbppo/gather-3obj-v0``, so that after ``import gpbppo``,
-``mo_gymnasium.make("gpbppo/gather-2obj-v0")`` works. The environment truncates itself after
-its horizon, so no ``TimeLimit`` is added.
+and seeding through ``reset(seed=...)``. ``import gpbppo`` registers ``gpbppo/gather-2obj-v0``
+and ``gpbppo/gather-3obj-v0`` with this class as their entry point (from
+``gpbppo.envs.gym_registration``, which imports no JAX: this module is imported only by
+``make``), so that after ``import gpbppo``, ``mo_gymnasium.make("gpbppo/gather-2obj-v0")``
+works. The environment truncates itself after its horizon, so no ``TimeLimit`` is added.
 """
 
 from __future__ import annotations
@@ -18,9 +18,12 @@ import numpy as np
 from gymnasium import spaces
 
 from gpbppo.envs.gathering.render import render_rgb, render_text
-from gpbppo.envs.registry import PRESETS, VERSION, make
-
-NAMESPACE = "gpbppo"
+from gpbppo.envs.gym_registration import (  # noqa: F401  (still importable from here)
+    NAMESPACE,
+    gymnasium_id,
+    register_gymnasium_envs,
+)
+from gpbppo.envs.registry import make
 
 
 class GatheringGymEnv(gymnasium.Env):
@@ -79,23 +82,3 @@ class GatheringGymEnv(gymnasium.Env):
         if self.render_mode == "ansi":
             return render_text(self._state, self.jax_params)
         return render_rgb(self._state, self.jax_params)
-
-
-def gymnasium_id(name: str) -> str:
-    """``"gather-2obj"`` -> ``"gpbppo/gather-2obj-v0"``."""
-    return f"{NAMESPACE}/{name}-{VERSION}"
-
-
-def register_gymnasium_envs() -> list[str]:
-    """Register every preset with Gymnasium (idempotent); returns the ids."""
-    ids = []
-    for name in PRESETS:
-        env_id = gymnasium_id(name)
-        if env_id not in gymnasium.registry:
-            gymnasium.register(
-                id=env_id,
-                entry_point="gpbppo.envs.gym_env:GatheringGymEnv",
-                kwargs={"env_id": name},
-            )
-        ids.append(env_id)
-    return ids

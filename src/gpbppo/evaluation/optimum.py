@@ -366,17 +366,31 @@ def optimal_returns(
 
 
 # --------------------------------------------------------------- the episodes a policy plays
-def evaluation_reset_keys(
+def evaluation_episode_keys(
     key: jax.Array, num_preferences: int, num_episodes: int, first_index: int = 0
 ) -> jax.Array:
-    """Reset keys ``(P, E, 2)`` of the episodes ``evaluation.rollout.evaluate`` plays: episode
-    ``e`` at preference ``p`` resets with the first half of ``split(fold_in(key, (first_index
-    + p) * E + e))``."""
+    """Episode keys ``(P, E, 2)`` of ``evaluation.rollout.evaluate`` (docs/spec.md §4): episode
+    ``e`` at preference ``p`` is ``fold_in(key, (first_index + p) * E + e)``. The one place the
+    evaluation's keys are derived: ``evaluate`` plays these, ``evaluation_reset_keys`` resets
+    their layouts."""
     index = (first_index + np.arange(num_preferences))[:, None] * num_episodes + np.arange(
         num_episodes
     )
-    flat = jax.vmap(lambda i: jax.random.split(jax.random.fold_in(key, i))[0])(index.reshape(-1))
+    index = np.asarray(index.reshape(-1), np.int32)
+    flat = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, index)
     return flat.reshape(num_preferences, num_episodes, *flat.shape[1:])
+
+
+def evaluation_reset_keys(
+    key: jax.Array, num_preferences: int, num_episodes: int, first_index: int = 0
+) -> jax.Array:
+    """Reset keys ``(P, E, 2)`` of the episodes ``evaluation.rollout.evaluate`` plays: the first
+    half of ``split`` of each of ``evaluation_episode_keys`` (as ``episodes.run_episodes``
+    splits an episode's key)."""
+    episodes = evaluation_episode_keys(key, num_preferences, num_episodes, first_index)
+    flat = episodes.reshape(-1, *episodes.shape[2:])
+    reset = jax.vmap(lambda k: jax.random.split(k)[0])(flat)
+    return reset.reshape(num_preferences, num_episodes, *reset.shape[1:])
 
 
 def scenario_reset_keys(key: jax.Array, num_episodes: int) -> jax.Array:

@@ -10,6 +10,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
+from gpbppo.evaluation.optimum import evaluation_episode_keys
 from gpbppo.policy import Policy
 from gpbppo.preferences import scalarize, validate_preference
 
@@ -60,9 +61,10 @@ def evaluate(
 
     Episodes are flattened over (preference, episode) and evaluated ``batch_size`` at a time
     (one compiled, vmapped program per batch shape), so memory stays bounded for large grids.
-    Episode ``e`` at preference ``p`` uses key ``fold_in(key, p * num_episodes + e)``: results
-    do not depend on ``batch_size``. ``first_index``: the index of ``preferences[0]`` in a
-    larger sweep split into blocks, so that a block's episodes are that sweep's episodes.
+    Episode ``e`` at preference ``p`` uses key ``fold_in(key, p * num_episodes + e)``
+    (``optimum.evaluation_episode_keys``, which also gives the optimum of these episodes):
+    results do not depend on ``batch_size``. ``first_index``: the index of ``preferences[0]``
+    in a larger sweep split into blocks, so that a block's episodes are that sweep's episodes.
     """
     if not policy.env_kind.is_jax:
         raise ValueError(
@@ -79,8 +81,7 @@ def evaluate(
 
     actor = Actor(policy.network, policy.params, greedy)
 
-    def run(index, preferences):
-        keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, index)
+    def run(keys, preferences):
         episodes = run_episodes(
             actor,
             policy.env,
@@ -93,6 +94,8 @@ def evaluate(
         return episodes.objective_rewards
 
     flat_prefs = np.repeat(prefs, num_episodes, axis=0)
+    episode_keys = evaluation_episode_keys(key, len(prefs), num_episodes, first_index)
+    flat_keys = episode_keys.reshape(total, *episode_keys.shape[2:])
     batch_size = min(batch_size, total)
     outputs = []
     with tqdm(total=total, unit="ep", disable=not progress, desc="evaluate") as bar:
@@ -100,10 +103,7 @@ def evaluate(
             stop = min(start + batch_size, total)
             index = np.arange(start, start + batch_size)  # pad to one shape: one compile
             index = np.minimum(index, total - 1)
-            out = run(
-                jnp.asarray(index + first_index * num_episodes, jnp.int32),
-                jnp.asarray(flat_prefs[index]),
-            )
+            out = run(flat_keys[index], jnp.asarray(flat_prefs[index]))
             outputs.append(np.asarray(out)[: stop - start])
             bar.update(stop - start)
     rewards = np.concatenate(outputs).reshape(len(prefs), num_episodes, -1)

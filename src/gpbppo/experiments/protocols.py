@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.evaluation.metrics import cardinality, expected_utility, hypervolume, sparsity
+from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
 from gpbppo.evaluation.rollout import EpisodeResults, evaluate
 from gpbppo.evaluation.scenarios import (
     LOOKAHEADS,
@@ -105,6 +106,15 @@ def front(
 
 
 # ------------------------------------------------------------------------- 2. compare
+def _paired(policy: Policy, results: EpisodeResults, key: jax.Array) -> list[dict]:
+    """``paired_summary`` of ``results`` against the optimum of its own episodes (one empty
+    dict per preference off the gathering grids, where no optimum is defined)."""
+    optimum = evaluation_optimum(policy, results, key)
+    if optimum is None:
+        return [{} for _ in results.preferences]
+    return paired_summary(results, optimum)
+
+
 def compare(
     gpb: Policy,
     baselines: dict[tuple, Policy] | None,
@@ -112,22 +122,34 @@ def compare(
     episodes: int = 1000,
     seed: int = 0,
 ) -> list[dict]:
-    """GPB PPO vs standard PPO at the selected preferences: mean ± std of the return.
+    """GPB PPO vs standard PPO at the selected preferences: mean ± std of the return, and the
+    paired fraction of the exact optimum of each method's own episodes.
 
     ``baselines`` maps a preference tuple to the standard-PPO policy trained for it (optional).
+    A standard-PPO run plays the episodes of index 0 (docs/spec.md §4.2), other layouts than
+    GPB PPO's at that preference: each method is paired with the optimum of the episodes it
+    played (``evaluation.paired``). Rows: ``preference``, ``method``, ``episodes``,
+    ``return_mean``, ``return_std``, ``ceiling``, ``fraction_of_ceiling`` (docs/spec.md §5.2,
+    measured on other layouts), then ``optimum_mean``, ``optimum_std``,
+    ``fraction_of_optimum``, ``fraction_of_optimum_se``, ``items_mean`` and
+    ``optimum_items_mean`` (``(K,)``: items of each objective collected by the policy and by the
+    optimal plans).
     """
     k = gpb.num_objectives
     prefs = np.asarray(SELECTED_PREFERENCES[k], np.float32)
     key = jax.random.PRNGKey(seed)
     rows = []
     gpb_results = evaluate(gpb, prefs, episodes, key)
+    gpb_paired = _paired(gpb, gpb_results, key)
     match = _by_preference(baselines)
     for i, w in enumerate(prefs):
-        entries = [("gpb", gpb_results.returns[i])]
+        entries = [("gpb", gpb_results.returns[i], gpb_paired[i])]
         if _key(w) in match:
-            entries.append(("ppo", evaluate(match[_key(w)], w[None], episodes, key).returns[0]))
+            ppo = match[_key(w)]
+            ppo_results = evaluate(ppo, w[None], episodes, key)
+            entries.append(("ppo", ppo_results.returns[0], _paired(ppo, ppo_results, key)[0]))
         bound = ceiling(gpb.env_id, w)
-        for method, returns in entries:
+        for method, returns, paired in entries:
             rows.append(
                 {
                     "preference": w.tolist(),
@@ -137,9 +159,14 @@ def compare(
                     "return_std": float(returns.std()),
                     "ceiling": bound,
                     "fraction_of_ceiling": None if bound is None else float(returns.mean() / bound),
+                    **paired,
                 }
             )
     write_csv(Path(out) / "compare.csv", rows)
+    fractions: dict[str, list[float]] = {}
+    for row in rows:
+        if row.get("fraction_of_optimum") is not None:
+            fractions.setdefault(row["method"], []).append(row["fraction_of_optimum"])
     write_json(
         Path(out) / "compare.json",
         {
@@ -149,6 +176,10 @@ def compare(
             "seed": seed,
             "gpb_checkpoint": _source(gpb),
             "ppo_checkpoints": {str(list(p)): _source(pol) for p, pol in (baselines or {}).items()},
+            "optimum": "the exact optimum of each method's own episodes (docs/spec.md §5.3); "
+            "fraction_of_optimum: mean return / mean optimum over them, standard error by "
+            "the delta method",
+            "mean_fraction_of_optimum": {m: float(np.mean(f)) for m, f in fractions.items()},
         },
     )
     return rows

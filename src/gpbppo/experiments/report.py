@@ -26,30 +26,67 @@ def machine() -> str:
     return f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, Python {platform.python_version()}"
 
 
+def _fraction(row: dict | None, name: str) -> str:
+    """``row[name]`` as a percentage, ± ``row[name + "_se"]`` where the file has it."""
+    if not row or row.get(name) in (None, ""):
+        return "–"
+    se = row.get(f"{name}_se")
+    spread = "" if se in (None, "") else f" ± {100 * float(se):.1f}"
+    return f"{100 * float(row[name]):.1f}{spread}%"
+
+
+def _spread(row: dict | None) -> str:
+    return f"{_num(row['return_mean'])} ± {_num(row['return_std'])}" if row else "–"
+
+
 def compare_table(results: Path, env_id: str) -> list[str]:
+    """The compare protocol's table. With the optimum columns (``compare.csv`` since the
+    optimum was wired in), each method's mean return is set beside the optimum of its own
+    episodes, as a paired fraction ± its standard error; older files give the §5.2 ceiling."""
     rows = read_csv(results / "compare.csv")
     by_pref: dict[tuple, dict] = {}
     for row in rows:
         by_pref.setdefault(tuple(vector(row, "preference")), {})[row["method"]] = row
-    lines = [
-        "| preference | ceiling | thesis PPO | thesis GPB | our PPO | our GPB | GPB / ceiling |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    paired = any(row.get("optimum_mean") not in (None, "") for row in rows)
+    if paired:
+        lines = [
+            "| preference | thesis PPO | thesis GPB | our PPO | PPO / optimum | our GPB | "
+            "optimum | GPB / optimum | GPB items per objective |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+    else:
+        lines = [
+            "| preference | ceiling | thesis PPO | thesis GPB | our PPO | our GPB | GPB / ceiling |",
+            "|---|---|---|---|---|---|---|",
+        ]
     for pref, methods in by_pref.items():
         gpb, ppo = methods.get("gpb"), methods.get("ppo")
         thesis = thesis_gpb(env_id, pref)
-        lines.append(
-            f"| {format_preference(pref)} | {_num(gpb.get('ceiling'))} | "
-            f"{_num(thesis[0]) if thesis else '–'} | {_num(thesis[1]) if thesis else '–'} | "
-            + (f"{_num(ppo['return_mean'])} ± {_num(ppo['return_std'])}" if ppo else "–")
-            + f" | {_num(gpb['return_mean'])} ± {_num(gpb['return_std'])} | "
-            + (
-                f"{100 * float(gpb['fraction_of_ceiling']):.1f}%"
-                if gpb.get("fraction_of_ceiling") not in (None, "")
-                else "–"
-            )
-            + " |"
+        thesis_cells = (
+            f"{_num(thesis[0]) if thesis else '–'} | {_num(thesis[1]) if thesis else '–'}"
         )
+        if paired:
+            items = vector(gpb, "items_mean")
+            lines.append(
+                f"| {format_preference(pref)} | {thesis_cells} | {_spread(ppo)} | "
+                f"{_fraction(ppo, 'fraction_of_optimum')} | {_spread(gpb)} | "
+                f"{_num(gpb.get('optimum_mean'))} | {_fraction(gpb, 'fraction_of_optimum')} | "
+                + (" / ".join(f"{v:.2f}" for v in items) if items else "–")
+                + " |"
+            )
+        else:
+            lines.append(
+                f"| {format_preference(pref)} | {_num(gpb.get('ceiling'))} | {thesis_cells} | "
+                f"{_spread(ppo)} | {_spread(gpb)} | {_fraction(gpb, 'fraction_of_ceiling')} |"
+            )
+    if paired:
+        lines += [
+            "",
+            "Optimum: the mean exact optimum of the episodes GPB PPO played (docs/spec.md "
+            "§5.3). Each method's fraction is its mean return over the mean optimum of its own "
+            "episodes (standard PPO plays other layouts, §4.2), ± the delta-method standard "
+            "error; the §5.2 ceilings were measured on other layouts and are not used.",
+        ]
     return lines
 
 
@@ -250,7 +287,8 @@ def write_report(out: Path, title: str, env_id: str, notes: list[str]) -> Path:
         f"- gpbppo {__version__}, {time.strftime('%Y-%m-%d')}, machine: {machine()}",
         *[f"- {n}" for n in notes],
         "- Returns are undiscounted sums of `w . r_t`, mean ± std over episodes, actions "
-        "sampled from the policy. The ceiling is the exact upper bound of docs/spec.md §5.",
+        "sampled from the policy. The optimum is the exact optimum of the episodes played "
+        "(docs/spec.md §5.3); the ceiling, where a table shows it, that of §5.2.",
         "",
     ]
     sections = [
