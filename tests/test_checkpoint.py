@@ -129,3 +129,37 @@ def test_unknown_version_and_mismatched_model(run_dir, tmp_path):
     )
     with pytest.raises(CheckpointError, match="does not match this model"):
         load_policy(other)
+
+
+def test_a_corrupt_newest_checkpoint_falls_back_to_the_previous_with_a_warning(run_dir, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    older, newest = list_checkpoints(copy)
+    data = newest.read_bytes()
+    newest.write_bytes(data[: len(data) // 2])  # cut short, as a failing disk or copy leaves it
+    with pytest.warns(UserWarning, match=f"skipping checkpoint {newest}"):
+        policy = load_policy(copy)
+    assert policy.meta["file"] == str(older) and policy.meta["update"] == 3
+    with pytest.warns(UserWarning, match="skipping checkpoint"):
+        assert latest_checkpoint(copy) == older
+    # a checkpoint of another model is skipped the same way
+    meta, arrays = read_checkpoint(older)
+    bigger = {**meta["config"], "trunk_features": 32}
+    np.savez(
+        newest,
+        __meta__=np.frombuffer(json.dumps({**meta, "config": bigger}).encode(), np.uint8),
+        **arrays,
+    )
+    with pytest.warns(UserWarning, match="does not match this model"):
+        assert load_policy(copy).meta["file"] == str(older)
+    # with no good checkpoint left, the newest one's error is raised
+    older.write_bytes(b"")
+    with pytest.warns(UserWarning), pytest.raises(CheckpointError, match="does not match"):
+        load_policy(copy)
+
+
+def test_run_json_records_the_step_reached(run_dir):
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert meta["update"] == 4 and meta["step"] == 256 and meta["seed"] == 3

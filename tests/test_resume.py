@@ -150,3 +150,52 @@ def test_non_finite_loss_stops_training_and_keeps_last_checkpoint(tmp_path):
     policy = load_policy(out)  # the last good checkpoint
     leaves = jax.tree.leaves(policy.params)
     assert all(np.isfinite(np.asarray(x)).all() for x in leaves)
+
+
+def test_resume_falls_back_past_a_corrupt_newest_checkpoint(reference, tmp_path):
+    """A newest checkpoint left corrupt is skipped with a warning; the run resumes from the
+    previous one and still ends bit for bit where the uninterrupted run ends."""
+    import shutil
+
+    copy = tmp_path / "corrupt"
+    shutil.copytree(reference, copy)
+    newest = list_checkpoints(copy)[-1]
+    newest.write_bytes(newest.read_bytes()[:2000])
+    with pytest.warns(UserWarning, match=f"skipping checkpoint {newest}"):
+        train(None, out=copy, chunk_updates=2, progress=False, resume=True)
+    a, b = final_arrays(reference), final_arrays(copy)
+    for name in a:
+        assert np.array_equal(a[name], b[name]), name
+    assert metrics_without_timing(copy) == metrics_without_timing(reference)
+
+
+def test_resume_refuses_a_checkpoint_of_another_run(reference, tmp_path):
+    import shutil
+
+    from gpbppo.training import RunDirError
+
+    copy = tmp_path / "mixed"
+    shutil.copytree(reference, copy)
+    run_file = copy / "run.json"
+    meta = json.loads(run_file.read_text())
+    meta["config"]["gamma"] = 0.5  # run.json of another run than its checkpoints
+    run_file.write_text(json.dumps(meta))
+    before = {p.name: p.read_bytes() for p in list_checkpoints(copy)}
+    with pytest.raises(RunDirError, match="not a checkpoint of the run"):
+        train(None, out=copy, progress=False, resume=True)
+    assert {p.name: p.read_bytes() for p in list_checkpoints(copy)} == before
+
+
+def test_a_new_run_of_another_config_is_refused_unless_forced(reference, tmp_path):
+    import shutil
+
+    from gpbppo.training import RunDirError
+
+    copy = tmp_path / "taken"
+    shutil.copytree(reference, copy)
+    other = PPOConfig(**{**TINY, "gamma": 0.9})
+    with pytest.raises(RunDirError, match="--force"):
+        train(other, seed=5, out=copy, progress=False)
+    with pytest.raises(RunDirError, match="--force"):
+        train(PPOConfig(**TINY), seed=6, out=copy, progress=False)
+    assert metrics_without_timing(copy) == metrics_without_timing(reference)

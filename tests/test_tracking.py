@@ -54,7 +54,9 @@ def test_training_logs_to_tensorboard_with_in_training_evaluation(tmp_path):
     for tracker in trackers:
         tracker.close()
     logged = _tensorboard_scalars(out / "tensorboard")
-    for name in ("charts/episodic_return", "losses/policy_loss", "charts/objective_rewards/1"):
+    names = ("charts/episodic_return", "losses/policy_loss", "charts/objective_rewards/1")
+    cleanrl = ("charts/episodic_length", "losses/old_approx_kl", "losses/explained_variance")
+    for name in (*names, *cleanrl):  # every name the trainer gives is passed through
         assert [step for step, _ in logged[name]] == [64 * u for u in range(1, 65)]
     # evaluated at updates 32 and 64, with the same values as the metrics file
     assert [step for step, _ in logged["eval/hypervolume"]] == [64 * 32, 64 * 64]

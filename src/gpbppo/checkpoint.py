@@ -9,9 +9,11 @@ a template pytree by name, so loading never executes anything read from disk.
 from __future__ import annotations
 
 import json
+import warnings
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import jax
 import numpy as np
@@ -22,6 +24,8 @@ FORMAT = "gpbppo-checkpoint"
 FORMAT_VERSION = 2  # 2: conv kernels stored (3, 3, C, F) under Conv3x3_i/kernel
 META_KEY = "__meta__"
 CHECKPOINT_DIR = "checkpoints"
+
+T = TypeVar("T")
 
 
 class CheckpointError(ValueError):
@@ -123,16 +127,44 @@ def list_checkpoints(run_dir: Path) -> list[Path]:
 
 
 def latest_checkpoint(path: Path) -> Path:
-    """``path`` itself if it is a file, else the newest checkpoint of the run directory."""
+    """``path`` itself if it is a file, else the newest checkpoint of the run directory that
+    reads and validates (a corrupt newer one is skipped with a warning naming it)."""
+    return read_latest_checkpoint(path)[0]
+
+
+def read_latest_checkpoint(
+    path: Path, validate: Callable[[Path, dict, dict[str, np.ndarray]], T] | None = None
+) -> tuple[Path, T]:
+    """``(file, validate(file, meta, arrays))`` of the newest good checkpoint of ``path``.
+
+    ``path`` is a checkpoint file (read as is, no fallback) or a run directory, whose
+    checkpoints are tried newest first: one that ``read_checkpoint`` or ``validate`` rejects
+    (``CheckpointError``) is skipped with a ``warnings.warn`` naming it, so a checkpoint left
+    corrupt (a disk error, a copy cut short) costs the updates since the previous one instead
+    of the run. Without ``validate`` the result is ``(meta, arrays)``. If none is good, the
+    newest one's error is raised."""
     path = Path(path)
+    check = validate or (lambda file, meta, arrays: (meta, arrays))
     if path.is_file():
-        return path
+        return path, check(path, *read_checkpoint(path))
     if not path.exists():
         raise CheckpointError(f"no run directory or checkpoint at {path}")
     found = list_checkpoints(path)
     if not found:
         raise CheckpointError(f"{path} holds no checkpoint (expected {CHECKPOINT_DIR}/step_*.npz)")
-    return found[-1]
+    first_error = None
+    for file in reversed(found):
+        try:
+            result = check(file, *read_checkpoint(file))
+        except CheckpointError as err:
+            first_error = first_error or err
+            warnings.warn(
+                f"skipping checkpoint {file}: {err}; falling back to the previous one",
+                stacklevel=2,
+            )
+            continue
+        return file, result
+    raise first_error
 
 
 def prune_checkpoints(run_dir: Path, keep: int) -> None:

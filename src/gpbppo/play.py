@@ -11,6 +11,7 @@ from PIL import Image
 from gpbppo.envs.gathering import ACTION_NAMES, EnvState
 from gpbppo.envs.gathering.render import render_rgb, render_text
 from gpbppo.evaluation.host_episodes import JaxHostEnv, run_host_episodes
+from gpbppo.files import atomic_write_bytes
 from gpbppo.policy import Policy
 from gpbppo.preferences import format_preference, scalarize
 
@@ -69,7 +70,9 @@ def save_gif(episode: Episode, path: str | Path, cell: int = 32, frame_ms: int =
         Image.fromarray(render_rgb(state, episode.env_params, cell=cell))
         for state in episode.states
     ]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=frame_ms, loop=0)
-    return path
+    return atomic_write_bytes(
+        Path(path),
+        lambda handle: images[0].save(
+            handle, format="GIF", save_all=True, append_images=images[1:], duration=frame_ms, loop=0
+        ),
+    )

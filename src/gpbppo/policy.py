@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpbppo.checkpoint import CheckpointError, latest_checkpoint, read_checkpoint, unflatten_named
+from gpbppo.checkpoint import CheckpointError, read_latest_checkpoint, unflatten_named
 from gpbppo.envs.kinds import EnvKind
 from gpbppo.envs.registry import env_kind, load_env
 from gpbppo.networks import ActorCritic, MLPActorCritic, init_params, make_network
@@ -139,17 +139,21 @@ def policy_from_params(
 
 
 def load_policy(path: str | Path) -> Policy:
-    """Load a policy from a run directory (its newest checkpoint) or a checkpoint file."""
-    file = latest_checkpoint(Path(path))
-    meta, arrays = read_checkpoint(file)
-    try:
-        config = PPOConfig.from_dict(meta["config"])
-    except (KeyError, TypeError, ValueError) as err:
-        raise CheckpointError(f"{file} has an invalid config in its header ({err})") from err
-    loaded = load_env(config.env_id, config.rollout)
-    network = make_network(config, loaded.env)
-    template = init_params(network, jax.random.PRNGKey(0), loaded.env.observation_shape)
-    params = unflatten_named(template, arrays, "state/params")
-    meta = {**meta, "file": str(file)}
-    params = jax.tree.map(jnp.asarray, params)
-    return Policy(network, params, config, loaded.env, loaded.params, meta)
+    """Load a policy from a run directory (its newest good checkpoint: a corrupt or
+    mismatched newer one is skipped with a warning) or a checkpoint file."""
+
+    def build(file: Path, meta: dict, arrays: dict) -> Policy:
+        try:
+            config = PPOConfig.from_dict(meta["config"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise CheckpointError(f"{file} has an invalid config in its header ({err})") from err
+        loaded = load_env(config.env_id, config.rollout)
+        network = make_network(config, loaded.env)
+        template = init_params(network, jax.random.PRNGKey(0), loaded.env.observation_shape)
+        params = unflatten_named(template, arrays, "state/params")
+        params = jax.tree.map(jnp.asarray, params)
+        return Policy(
+            network, params, config, loaded.env, loaded.params, {**meta, "file": str(file)}
+        )
+
+    return read_latest_checkpoint(Path(path), build)[1]

@@ -1,9 +1,12 @@
 """Where training metrics go besides ``metrics.jsonl``: TensorBoard and Weights & Biases.
 
-The names are the ones CleanRL and MORL-Baselines users know: ``charts/episodic_return``,
-``losses/*`` every update, ``eval/hypervolume`` and ``eval/eum`` at each in-training
-evaluation (``training.train(eval_every=..., evaluate=...)``). Vector metrics (``charts/objective_rewards``)
-are logged one scalar per objective (``charts/objective_rewards/0``, ...).
+The names are the ones CleanRL and MORL-Baselines users know, passed through as the trainer
+names them: ``charts/episodic_return``, ``charts/episodic_length``, ``losses/*``
+(``approx_kl``, ``old_approx_kl``, ``explained_variance``, ...) every update,
+``eval/hypervolume`` and ``eval/eum`` at each in-training evaluation
+(``training.train(eval_every=..., evaluate=...)``). Vector metrics
+(``charts/objective_rewards``) are logged one scalar per objective
+(``charts/objective_rewards/0``, ...).
 
 ``make_trackers(["tensorboard", "wandb"], run_dir, ...)``: TensorBoard event files under
 ``RUN/tensorboard`` (``tensorboard --logdir RUN``); a W&B run under ``RUN/wandb``, *offline* by

@@ -2,14 +2,22 @@
 (JSONL, one line per update) and checkpoints between chunks, in a run directory::
 
     runs/NAME/
-      run.json              config, seed, env id, package version
+      run.json              config, seed, env id, package version, the step reached
       metrics.jsonl         {"update", "step", "charts/episodic_return", "losses/...", ...}
       checkpoints/step_*.npz  the full RunnerState (newest ``keep`` kept)
+      .lock                 flock held (with the trainer's PID) while a process trains it
+
+A run directory holds one run: a second trainer is refused while the first holds the lock,
+a new run of another config or seed is refused where one exists (``force`` replaces it), a
+resume whose checkpoint disagrees with ``run.json`` is refused, and every file is written
+atomically (``gpbppo.files``), so a kill leaves the newest complete checkpoint to resume from.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import shutil
 import time
 from collections import deque
 from collections.abc import Callable
@@ -23,21 +31,25 @@ from tqdm.auto import tqdm
 from gpbppo import compilation_cache
 from gpbppo._version import __version__
 from gpbppo.checkpoint import (
+    CHECKPOINT_DIR,
+    CheckpointError,
     checkpoint_name,
-    latest_checkpoint,
+    list_checkpoints,
     prune_checkpoints,
-    read_checkpoint,
+    read_latest_checkpoint,
     save_checkpoint,
     unflatten_named,
 )
-from gpbppo.files import atomic_write_bytes
+from gpbppo.files import atomic_write_bytes, atomic_write_text, clean_stale_temporaries, run_lock
 from gpbppo.policy import Policy, load_policy, policy_from_params
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.ppo.factory import make_trainer
-from gpbppo.ppo.train import PPO, RunnerState
+from gpbppo.ppo.train import PPO, RunnerState, later_field_defaults
 
 RUN_FILE = "run.json"
 METRICS_FILE = "metrics.jsonl"
+# what a run writes into its directory, cleared when a new run replaces it (``force``)
+TRACKER_DIRS = ("tensorboard", "wandb")
 
 # An in-training evaluation: ``evaluate(policy, seed) -> {"eval/...": value}``, called with
 # the policy of the current parameters and the run's seed plus the updates done (so that each
@@ -116,11 +128,95 @@ def _check_finite(runner: RunnerState, rows: list[dict]) -> None:
         )
 
 
+class RunDirError(ValueError):
+    """A run directory that holds another run, or a resume that does not match its run."""
+
+
+def _read_run_file(run_dir: Path) -> dict | None:
+    """``run.json`` of ``run_dir`` (None if absent); ``RunDirError`` if unreadable."""
+    path = Path(run_dir) / RUN_FILE
+    if not path.exists():
+        return None
+    try:
+        meta = json.loads(path.read_text())
+        if not isinstance(meta, dict):
+            raise ValueError("not a JSON object")
+        return meta
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise RunDirError(f"{path} cannot be read ({err})") from err
+
+
+def _same_run(meta: dict, config: PPOConfig, seed: int) -> bool:
+    try:
+        return PPOConfig.from_dict(meta["config"]) == config and int(meta["seed"]) == seed
+    except (KeyError, TypeError, ValueError):
+        return False
+
+
+def _same_config(a: dict, b: dict) -> bool:
+    """Whether two headers (``run.json``, a checkpoint's) record one config and environment;
+    compared as ``PPOConfig``s, so fields added since with their defaults do not differ."""
+    try:
+        same = PPOConfig.from_dict(a["config"]) == PPOConfig.from_dict(b["config"])
+    except (KeyError, TypeError, ValueError):
+        return False
+    return same and a.get("env_id") == b.get("env_id")
+
+
+def claim_run_dir(run_dir: str | Path, config: PPOConfig, seed: int, force: bool = False) -> None:
+    """Make ``run_dir`` ready for a new run of ``config`` at ``seed``: clear what an earlier
+    run left there (``run.json``, metrics, checkpoints, tracker logs).
+
+    Refused (``RunDirError``, one line naming ``--resume`` and ``--force``) if it holds another
+    run: a ``run.json`` of another config or seed, or checkpoints without one. The same run
+    started again is allowed (it starts from scratch). ``force`` replaces any run. Call it
+    holding the directory's ``run_lock``, before trackers open their logs in it."""
+    run_dir = Path(run_dir)
+    held = [run_dir / RUN_FILE, run_dir / METRICS_FILE, *list_checkpoints(run_dir)]
+    if not any(path.exists() for path in held):
+        return  # nothing of a run here (a new or already cleared directory): nothing to clear
+    if not force:
+        try:
+            meta = _read_run_file(run_dir)
+        except RunDirError as err:
+            raise RunDirError(f"{err}; pass --force to replace that run") from None
+        if meta is None and list_checkpoints(run_dir):
+            raise RunDirError(
+                f"{run_dir} holds checkpoints of an earlier run; continue it with "
+                f"`gpbppo train --resume {run_dir}`, or pass --force to replace it"
+            )
+        if meta is not None and not _same_run(meta, config, seed):
+            raise RunDirError(
+                f"{run_dir} already holds a run of {meta.get('env_id', '?')} (seed "
+                f"{meta.get('seed', '?')}) with another config or seed; continue it with "
+                f"`gpbppo train --resume {run_dir}`, or pass --force to replace it"
+            )
+    for path in held:
+        path.unlink(missing_ok=True)
+    for name in TRACKER_DIRS:
+        shutil.rmtree(run_dir / name, ignore_errors=True)
+
+
+def _write_run_file(run_dir: Path, config: PPOConfig, seed: int, update: int) -> None:
+    atomic_write_text(run_dir / RUN_FILE, json.dumps(run_meta(config, seed, update), indent=2))
+
+
 def _restore(run_dir: Path, ppo: PPO) -> tuple[RunnerState, int]:
-    """The runner state of the newest checkpoint of ``run_dir`` and its seed."""
-    meta, arrays = read_checkpoint(latest_checkpoint(run_dir))
+    """The runner state of the newest good checkpoint of ``run_dir`` and its seed; refused
+    if its config or environment is not the one ``run.json`` records."""
     template = ppo.init(jax.random.PRNGKey(0))
-    runner = unflatten_named(template, arrays, "state")
+
+    def restore(file: Path, meta: dict, arrays: dict) -> tuple[dict, RunnerState]:
+        return meta, unflatten_named(template, later_field_defaults(template, arrays), "state")
+
+    file, (meta, runner) = read_latest_checkpoint(run_dir, restore)
+    recorded = _read_run_file(run_dir)
+    if recorded is not None and not _same_config(recorded, meta):
+        raise RunDirError(
+            f"{file} is not a checkpoint of the run in {run_dir / RUN_FILE} (its config or "
+            f"environment differ: {meta.get('env_id')} against {recorded.get('env_id')}); "
+            "refusing to resume a mixed run directory"
+        )
     return jax.tree.map(jnp.asarray, runner), int(meta["seed"])
 
 
@@ -136,14 +232,24 @@ def _truncate_metrics(path: Path, update: int) -> None:
             break  # a line cut by a kill: everything after it is newer than the checkpoint
         if row.get("update", 0) <= update:
             kept.append(line + "\n")
-    text = "".join(kept).encode()
-    atomic_write_bytes(path, lambda f: f.write(text))
+    atomic_write_bytes(path, "".join(kept).encode())
 
 
 def load_run_config(run_dir: str | Path) -> PPOConfig:
-    """The config a run directory was started with (from its newest checkpoint)."""
-    meta, _ = read_checkpoint(latest_checkpoint(Path(run_dir)))
-    return PPOConfig.from_dict(meta["config"])
+    """The config a run directory was started with (from its newest good checkpoint)."""
+    _, (meta, _) = read_latest_checkpoint(_run_path(run_dir))
+    try:
+        return PPOConfig.from_dict(meta["config"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"{run_dir} has an invalid config in its header ({err})") from err
+
+
+def _run_path(out: str | Path) -> Path:
+    """``out`` as a run directory; an empty name (which would mean the current directory) is
+    refused."""
+    if not str(out).strip():
+        raise ValueError("the run directory is empty; name one (e.g. runs/NAME)")
+    return Path(out)
 
 
 def train(
@@ -158,13 +264,16 @@ def train(
     trackers: list | None = None,
     eval_every: int = 0,
     evaluate: Evaluation | None = None,
+    force: bool = False,
 ) -> Policy:
     """Train one run of GPB PPO (or standard PPO if ``config.preference`` is set).
 
     With ``out``, writes ``run.json``, ``metrics.jsonl`` and checkpoints every
-    ``checkpoint_every`` chunks (and at the end). With ``resume``, continues from the newest
-    checkpoint in ``out`` (its config and seed win; ``config`` may be None) and ends exactly
-    where an uninterrupted run would. ``trackers`` (``tracking.make_trackers``) receive every
+    ``checkpoint_every`` chunks (and at the end), holding ``out``'s ``run_lock`` throughout
+    (``files.RunLocked`` if another process trains it). A new run is refused where ``out``
+    holds another one (``claim_run_dir``; ``force`` replaces it). With ``resume``, continues
+    from the newest good checkpoint in ``out`` (its config and seed win; ``config`` may be
+    None) and ends exactly where an uninterrupted run would. ``trackers`` (``tracking.make_trackers``) receive every
     metrics row. Every ``eval_every`` updates (chunks are made no longer; 0: never) and at the
     end, ``evaluate`` (an ``Evaluation``, e.g. ``evaluation.mo.training_evaluation(32, 5)``: the
     ``eval/hypervolume`` and ``eval/eum`` at equally spaced preferences) adds its metrics to
@@ -176,13 +285,51 @@ def train(
         raise ValueError(f"eval_every={eval_every} needs an evaluate function (and must be >= 0)")
     if not eval_every:
         evaluate = None  # eval_every 0: never
-    run_dir = Path(out) if out is not None else None
-    if resume:
-        if run_dir is None:
-            raise ValueError("resume needs the run directory (out)")
-        config = load_run_config(run_dir)
-    if config is None:
+    run_dir = _run_path(out) if out is not None else None
+    if resume and run_dir is None:
+        raise ValueError("resume needs the run directory (out)")
+    if not resume and config is None:
         raise ValueError("a new run needs a config")
+    if resume and not run_dir.exists():
+        raise CheckpointError(f"no run directory or checkpoint at {run_dir}")
+    lock = run_lock(run_dir) if run_dir is not None else contextlib.nullcontext()
+    with lock:
+        if run_dir is not None:
+            for folder in (run_dir, run_dir / CHECKPOINT_DIR):
+                clean_stale_temporaries(folder)  # a killed writer's; we are the only writer
+        if resume:
+            config = load_run_config(run_dir)
+        elif run_dir is not None:
+            claim_run_dir(run_dir, config, seed, force)
+        return _train(
+            config,
+            seed,
+            run_dir,
+            chunk_updates,
+            checkpoint_every,
+            keep,
+            progress,
+            resume,
+            trackers,
+            eval_every,
+            evaluate,
+        )
+
+
+def _train(
+    config: PPOConfig,
+    seed: int,
+    run_dir: Path | None,
+    chunk_updates: int,
+    checkpoint_every: int,
+    keep: int,
+    progress: bool,
+    resume: bool,
+    trackers: list | None,
+    eval_every: int,
+    evaluate: Evaluation | None,
+) -> Policy:
+    """``train``'s loop, in a run directory already locked and claimed (or none)."""
     ppo = make_trainer(config)
     if resume:
         runner, seed = _restore(run_dir, ppo)
@@ -190,10 +337,8 @@ def train(
     else:
         runner = ppo.init(jax.random.PRNGKey(seed))
         if run_dir is not None:
-            run_dir.mkdir(parents=True, exist_ok=True)
-            text = json.dumps(run_meta(config, seed, 0), indent=2).encode()
-            atomic_write_bytes(run_dir / RUN_FILE, lambda f: f.write(text))
-            (run_dir / METRICS_FILE).write_text("")
+            _write_run_file(run_dir, config, seed, 0)
+            atomic_write_bytes(run_dir / METRICS_FILE, b"")
             save_run_checkpoint(run_dir, config, seed, runner, keep)  # resumable from the start
     total = config.num_updates
     # evaluations fall on chunk ends: chunks no longer than the evaluation period
@@ -238,6 +383,8 @@ def train(
                         handle.writelines(json.dumps(row) + "\n" for row in rows)
                     if chunks % checkpoint_every == 0 or done_updates == total:
                         save_run_checkpoint(run_dir, config, seed, runner, keep)
+                        # run.json's step follows the newest checkpoint
+                        _write_run_file(run_dir, config, seed, done_updates)
                 bar.update(n * config.batch_size)
                 bar.set_postfix(
                     ret=f"{np.mean(recent):.2f}", sps=f"{rows[-1]['charts/SPS']:.0f}", refresh=False
@@ -310,7 +457,7 @@ def _train_stacked(
     finished = []
     for out in outs:
         try:
-            meta, _ = read_checkpoint(latest_checkpoint(Path(out)))
+            _, (meta, _) = read_latest_checkpoint(Path(out))
             finished.append(meta["update"] == total)
         except ValueError:
             finished.append(False)

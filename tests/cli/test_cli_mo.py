@@ -31,7 +31,9 @@ def test_train_on_the_host_with_set_fields(host_run):
 def test_evaluate_runs_the_morl_baselines_protocol(host_run, capsys):
     assert main(["evaluate", str(host_run), "--weights", "8", "--episodes", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["reference_point"] == [0.0, -25.0] and report["gamma"] == 0.99
+    # MORL-Baselines' defaults: the policy's own discount, EUM over 50 equally spaced weights
+    assert report["reference_point"] == [0.0, -25.0] and report["gamma"] == 0.995
+    assert report["gamma_source"] == "the policy's" and report["eum_weights"] == 50
     assert len(report["weights"]) == 8 and len(report["discounted_returns"]) == 8
     metrics = report["metrics"]
     assert {"eval/hypervolume", "eval/eum", "eval/hypervolume_fraction"} <= set(metrics)
@@ -39,6 +41,57 @@ def test_evaluate_runs_the_morl_baselines_protocol(host_run, capsys):
     assert main(["evaluate", str(host_run), "--weights", "4", "--ref-point", "0,-50"]) == 0
     out = capsys.readouterr().out
     assert "reference point [0,-50]" in out and "eval/eum" in out
+    assert "gamma 0.995 (the policy's)" in out
+    assert "EUM over 50 equally spaced weights (MORL-Baselines' default)" in out
+
+
+def test_evaluate_writes_the_front_per_weight(host_run, tmp_path, capsys):
+    from gpbppo.results_io import read_csv, read_json
+
+    args = ["evaluate", str(host_run), "--weights", "4", "--episodes", "1", "--json"]
+    assert main([*args, "--gamma", "0.9", "--eum-weights", "0", "--out", str(tmp_path)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["gamma"] == 0.9 and report["gamma_source"] == "--gamma"
+    assert report["eum_weights"] == 4 and report["eum_weights_source"] == "the evaluated weights"
+    rows = read_csv(tmp_path / "front.csv")
+    assert len(rows) == 4
+    assert {"preference_0", "preference_1", "return_0", "discounted_return_1"} <= set(rows[0])
+    for row, point in zip(rows, report["discounted_returns"], strict=True):
+        assert [float(row["discounted_return_0"]), float(row["discounted_return_1"])] == point
+    saved = read_json(tmp_path / "front.json")
+    assert saved["metrics"] == report["metrics"] and saved["gamma"] == 0.9
+    assert [r["discounted_return"] for r in saved["front"]] == report["discounted_returns"]
+    # by default beside the run's metrics.jsonl
+    assert main(["evaluate", str(host_run), "--weights", "2", "--episodes", "1"]) == 0
+    assert "front per weight" in capsys.readouterr().out
+    assert (host_run / "evaluation" / "front.csv").exists()
+    assert (host_run / "evaluation" / "front.json").exists()
+
+
+def test_morl_baselines_and_gpbppo_evaluate_agree_by_default(host_run, capsys):
+    """MORL-Baselines' ``policy_evaluation_mo`` at each weight, its EUM over its 50 equally
+    spaced weights and its hypervolume equal ``gpbppo evaluate``'s defaults."""
+    pytest.importorskip("torch")
+    evaluation = pytest.importorskip("morl_baselines.common.evaluation")
+    indicators = pytest.importorskip("morl_baselines.common.performance_indicators")
+    weights_mod = pytest.importorskip("morl_baselines.common.weights")
+    import mo_gymnasium
+    import numpy as np
+
+    args = ["evaluate", str(host_run), "--weights", "6", "--episodes", "2", "--json"]
+    assert main(args) == 0
+    report = json.loads(capsys.readouterr().out)
+    policy = load_policy(host_run)
+    env = mo_gymnasium.make("deep-sea-treasure-v0")
+    theirs = []
+    for w in np.asarray(report["weights"], np.float32):
+        *_, vec_disc = evaluation.policy_evaluation_mo(policy, env, w, rep=2)
+        theirs.append(vec_disc)
+    np.testing.assert_allclose(theirs, report["discounted_returns"], rtol=1e-5, atol=1e-6)
+    eum = indicators.expected_utility(theirs, weights_mod.equally_spaced_weights(2, 50))
+    assert report["metrics"]["eval/eum"] == pytest.approx(eum, rel=1e-5, abs=1e-6)
+    hv = indicators.hypervolume(np.array([0.0, -25.0]), theirs)
+    assert report["metrics"]["eval/hypervolume"] == pytest.approx(hv, rel=1e-5, abs=1e-6)
 
 
 def test_train_logs_tensorboard_and_in_training_evaluation(tmp_path):

@@ -120,6 +120,9 @@ def test_host_path_on_mo_gymnasium_equals_the_jax_port_update_for_update():
     b, metrics_b = host_ppo.run(host_ppo.init(jax.random.PRNGKey(3)), 3)
     host_ppo.close()
     assert set(metrics_a) == set(metrics_b)
+    # the host path reports CleanRL's names too, the new ones included
+    new = {"charts/episodic_length", "losses/old_approx_kl", "losses/explained_variance"}
+    assert new <= set(metrics_b)
     assert float(metrics_a["charts/episodes"].sum()) > 0  # episodes ended inside the rollouts
     for name in metrics_a:
         np.testing.assert_allclose(metrics_a[name], metrics_b[name], rtol=2e-4, atol=1e-5)

@@ -191,3 +191,72 @@ def test_reward_normalisation_tracks_the_discounted_return():
     # the unnormalised trainer leaves the statistics untouched
     plain, _ = PPO.create(PPOConfig(**TINY)).run(runner, 1)
     assert float(plain.reward_stats.count) == float(runner.reward_stats.count)
+
+
+def test_cleanrl_metrics_of_a_tiny_run(tmp_path):
+    """CleanRL's ``charts/episodic_length``, ``losses/old_approx_kl`` and
+    ``losses/explained_variance`` are in ``metrics.jsonl``: gather-2obj episodes are truncated
+    at T = 25, so every finished episode is 25 steps long."""
+    import json
+
+    from gpbppo.ppo.train import METRIC_NAMES
+    from gpbppo.training import train
+
+    config = PPOConfig(**{**TINY, "total_steps": 4 * 16 * 6})
+    train(config, seed=0, out=tmp_path, progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 6 and all(set(METRIC_NAMES) <= set(row) for row in rows)
+    finished = [row for row in rows if row["charts/episodes"] > 0]
+    assert finished and all(row["charts/episodic_length"] == 25 for row in finished)
+    assert all(row["charts/episodic_length"] == 0 for row in rows if row["charts/episodes"] == 0)
+    for row in rows:
+        assert np.isfinite(row["losses/old_approx_kl"]) and np.isfinite(row["losses/approx_kl"])
+        assert np.isfinite(row["losses/explained_variance"])
+        assert row["losses/explained_variance"] <= 1.0
+
+
+def test_explained_variance_is_cleanrls():
+    from gpbppo.ppo.train import explained_variance
+
+    returns = jnp.array([[1.0, 2.0], [3.0, 6.0]])
+    values = jnp.array([[1.5, 2.0], [2.0, 5.0]])
+    expected = 1 - np.var(np.asarray(returns - values)) / np.var(np.asarray(returns))
+    assert float(explained_variance(values, returns)) == pytest.approx(expected, rel=1e-6)
+    assert float(explained_variance(returns, returns)) == 1.0  # a perfect critic
+    assert float(explained_variance(values, jnp.ones((2, 2)))) == 0.0  # no variance: not NaN
+
+
+def test_a_checkpoint_without_episode_length_resumes(tmp_path):
+    """``episode_length`` joined the runner state after checkpoints were first written: a
+    checkpoint without it resumes (zeros for the running episodes), every other metric and
+    the parameters as an uninterrupted run's."""
+    import json
+    import shutil
+
+    from gpbppo.checkpoint import latest_checkpoint, list_checkpoints, read_checkpoint
+    from gpbppo.training import train
+
+    config = PPOConfig(**{**TINY, "total_steps": 4 * 16 * 4})
+    reference = tmp_path / "reference"
+    train(config, seed=3, out=reference, chunk_updates=2, progress=False)
+    copy = tmp_path / "old"
+    shutil.copytree(reference, copy)
+    older, newest = list_checkpoints(copy)[-2:]
+    newest.unlink()
+    with np.load(older) as data:
+        arrays = {name: data[name] for name in data.files if name != "state/episode_length"}
+    assert len(arrays) < len(np.load(older).files)
+    np.savez(older, **arrays)
+    train(None, out=copy, progress=False, resume=True)
+    a = read_checkpoint(latest_checkpoint(reference))[1]
+    b = read_checkpoint(latest_checkpoint(copy))[1]
+    for name in a:
+        if name != "state/episode_length":
+            assert np.array_equal(a[name], b[name]), name
+    skip = ("charts/SPS", "charts/episodic_length")
+
+    def rows(run):
+        lines = (run / "metrics.jsonl").read_text().splitlines()
+        return [{k: v for k, v in json.loads(x).items() if k not in skip} for x in lines]
+
+    assert rows(copy) == rows(reference)

@@ -26,6 +26,7 @@ import numpy as np
 
 from gpbppo.envs.registry import canonical_id, make
 from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
+from gpbppo.files import atomic_write_bytes, atomic_write_text
 from gpbppo.policy import Policy
 from gpbppo.preferences import validate_preference
 
@@ -136,10 +137,10 @@ def save_demonstrations(path: str | Path, demos: Demonstrations) -> Path:
     if demos.preference is not None:
         fields["preference"] = demos.preference
     if path.suffix == ".npz":
-        np.savez_compressed(path, **fields)
+        atomic_write_bytes(path, lambda handle: np.savez_compressed(handle, **fields))
     else:
         data = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in fields.items()}
-        path.write_text(json.dumps(data))
+        atomic_write_text(path, json.dumps(data))
     return path
 
 

@@ -14,7 +14,11 @@ from gpbppo.cli.parser import build_parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``gpbppo ARGV`` (default: ``sys.argv[1:]``) and return its exit status."""
+    from gpbppo._version import __version__  # the foundation module alone: no JAX
+
     parser = build_parser()
+    parser.add_argument("--version", action="version", version=f"gpbppo {__version__}")
     args = parser.parse_args(argv)
     from gpbppo.compilation_cache import enable as enable_compilation_cache
     from gpbppo.scale.runner import TasksFailed  # after parsing: --help needs none of it

@@ -96,9 +96,10 @@ def cmd_align(args: argparse.Namespace) -> int:
         results.append(alignment.to_dict())
         print("\n".join(describe_alignment(alignment)))
     if args.json:
+        from gpbppo.files import atomic_write_text
+
         path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"run": str(args.run), "alignments": results}, indent=2))
+        atomic_write_text(path, json.dumps({"run": str(args.run), "alignments": results}, indent=2))
         print(f"written to {path}")
     return 0
 

@@ -213,7 +213,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return gathering_policy(path, f"gpbppo eval {args.protocol}")
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    # not created here: the results writers create it with their first file, so a bad run
+    # or argument (refused while loading) leaves no empty --out behind
     PROTOCOLS[args.protocol].run(args, load, out)
     print(f"results written to {out}")
     return 0

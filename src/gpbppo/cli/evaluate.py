@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 from gpbppo.cli.common import gathering_policy, nonnegative_int, positive_int
 
@@ -113,17 +114,32 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mo_out_dir(args: argparse.Namespace) -> Path:
+    """Where ``front.csv`` and ``front.json`` go: ``--out``, else ``RUN/evaluation`` (beside
+    the run's ``metrics.jsonl``; for a checkpoint file, beside its run's)."""
+    if args.out is not None:
+        return Path(args.out)
+    run = Path(args.run)
+    if run.is_file():  # RUN/checkpoints/FILE.npz
+        run = run.parent.parent if run.parent.name == "checkpoints" else run.parent
+    return run / "evaluation"
+
+
 def _evaluate_mo(args: argparse.Namespace, policy) -> int:
-    """MORL-Baselines' protocol on a MO-Gymnasium environment: the front, HV and EUM."""
+    """MORL-Baselines' protocol on a MO-Gymnasium environment: the front, HV and EUM, with
+    MORL-Baselines' defaults (the policy's own discount, EUM over 50 equally spaced weights);
+    the per-weight front is written to ``front.csv`` and ``front.json``."""
     import numpy as np
 
     from gpbppo.evaluation.mo import (
         equally_spaced_preferences,
         evaluate_front,
         known_front,
+        morl_baselines_eum_preferences,
         reference_point,
     )
     from gpbppo.preferences import format_preference, parse_preference
+    from gpbppo.results_io import write_csv, write_json
 
     k = policy.num_objectives
     if args.preference:
@@ -136,31 +152,58 @@ def _evaluate_mo(args: argparse.Namespace, policy) -> int:
             raise ValueError(f"--ref-point needs {k} values, got {args.ref_point!r}")
     else:
         reference = reference_point(policy.env_id)
-    front = evaluate_front(
-        policy, preferences, args.episodes or 5, args.gamma, args.seed, progress=not args.json
-    )
-    metrics = front.metrics(reference, known_front(policy.env_id, args.gamma))
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "run": str(args.run),
-                    "env_id": policy.env_id,
-                    "gamma": args.gamma,
-                    "episodes": front.episodes,
-                    "reference_point": reference.tolist(),
-                    "metrics": metrics,
-                    "weights": front.preferences.tolist(),
-                    "returns": front.objective_returns.tolist(),
-                    "discounted_returns": front.discounted_objective_returns.tolist(),
-                },
-                indent=2,
-            )
+    # MORL-Baselines discounts with the agent's own gamma (policy_evaluation_mo uses
+    # agent.gamma): a different one gives another front than theirs
+    gamma = policy.gamma if args.gamma is None else args.gamma
+    gamma_source = "the policy's" if args.gamma is None else "--gamma"
+    if args.eum_weights is None:
+        eum_preferences, eum_source = morl_baselines_eum_preferences(k), "MORL-Baselines' default"
+    elif args.eum_weights == 0:
+        eum_preferences, eum_source = preferences, "the evaluated weights"
+    else:
+        eum_preferences, eum_source = (
+            equally_spaced_preferences(k, args.eum_weights),
+            "--eum-weights",
         )
+    front = evaluate_front(
+        policy, preferences, args.episodes or 5, gamma, args.seed, progress=not args.json
+    )
+    metrics = front.metrics(
+        reference, known_front(policy.env_id, gamma), eum_preferences=eum_preferences
+    )
+    report = {
+        "run": str(args.run),
+        "env_id": policy.env_id,
+        "gamma": gamma,
+        "gamma_source": gamma_source,
+        "episodes": front.episodes,
+        "seed": args.seed,
+        "reference_point": reference.tolist(),
+        "eum_weights": len(eum_preferences),
+        "eum_weights_source": eum_source,
+        "metrics": metrics,
+        "weights": front.preferences.tolist(),
+        "returns": front.objective_returns.tolist(),
+        "discounted_returns": front.discounted_objective_returns.tolist(),
+    }
+    out = _mo_out_dir(args)
+    out.mkdir(parents=True, exist_ok=True)
+    table = front.table()
+    report["front_csv"] = str(write_csv(out / "front.csv", table))
+    report["front_json"] = str(out / "front.json")
+    write_json(out / "front.json", {**report, "front": table})
+    if args.json:
+        print(json.dumps(report, indent=2))
         return 0
+    eum_text = (
+        "the evaluated weights"
+        if args.eum_weights == 0
+        else f"{len(eum_preferences)} equally spaced weights ({eum_source})"
+    )
     print(
         f"{policy.env_id}: {len(preferences)} weights x {front.episodes} greedy episodes, "
-        f"gamma {args.gamma}, reference point {format_preference(reference)}"
+        f"gamma {gamma} ({gamma_source}), reference point {format_preference(reference)}, "
+        f"EUM over {eum_text}"
     )
     for name, value in metrics.items():
         print(f"  {name:<28} {value:.4f}")
@@ -168,6 +211,7 @@ def _evaluate_mo(args: argparse.Namespace, policy) -> int:
     print(f"  distinct discounted returns ({len(points)}):")
     for point in points:
         print("   ", " ".join(f"{v:8.3f}" for v in point))
+    print(f"  front per weight: {out / 'front.csv'} and {out / 'front.json'}")
     return 0
 
 
@@ -308,7 +352,26 @@ def add_parsers(sub) -> None:
         help="episodes per preference (default 1000; 5 per weight on MO-Gymnasium envs)",
     )
     e.add_argument("--weights", type=positive_int, default=100, help="MO-Gymnasium envs: weights")
-    e.add_argument("--gamma", type=float, default=0.99, help="MO-Gymnasium envs: discount")
+    e.add_argument(
+        "--gamma",
+        type=float,
+        default=None,
+        help="MO-Gymnasium envs: discount of the front (default: the policy's own, as "
+        "MORL-Baselines' policy_evaluation_mo takes agent.gamma)",
+    )
+    e.add_argument(
+        "--eum-weights",
+        type=nonnegative_int,
+        default=None,
+        help="MO-Gymnasium envs: EUM over this many equally spaced weights (default 50, "
+        "MORL-Baselines'; 0: over the evaluated weights)",
+    )
+    e.add_argument(
+        "--out",
+        default=None,
+        help="MO-Gymnasium envs: folder for front.csv and front.json, the front per weight "
+        "(default: RUN/evaluation)",
+    )
     e.add_argument(
         "--ref-point",
         default=None,

@@ -29,18 +29,20 @@ TRAIN_FLAGS = {
 
 def cmd_train(args: argparse.Namespace) -> int:
     from gpbppo.envs.registry import is_gathering
+    from gpbppo.files import run_lock
     from gpbppo.ppo.config import PPOConfig
     from gpbppo.preferences import format_preference, parse_preference
-    from gpbppo.training import load_run_config, train
+    from gpbppo.training import claim_run_dir, load_run_config, train
 
     if args.resume is not None:
-        run = Path(args.resume)
+        run = _run_dir(args.resume, "--resume")
         config = load_run_config(run)
         print(
             f"resuming {run} ({config.env_id}, {config.total_steps:,} steps; the run's own "
             "config and seed are used)"
         )
-        with _trackers(args, run, config) as trackers:
+        # the lock before the trackers, which write into the run directory too
+        with run_lock(run), _trackers(args, run, config) as trackers:
             train(
                 config,
                 out=run,
@@ -63,21 +65,32 @@ def cmd_train(args: argparse.Namespace) -> int:
     # checked here without the environment; its length against the environment's objectives
     # once, where the trainer builds it (one environment per run)
     config = PPOConfig(**flagged, **overrides).validate()
-    out = Path(args.out)
+    out = _run_dir(args.out, "--out")
     kind = f"standard PPO at {format_preference(preference)}" if preference else "GPB PPO"
-    print(f"training {kind} on {env_id} for {config.total_steps:,} steps -> {out}")
-    start = time.perf_counter()
-    with _trackers(args, out, config) as trackers:
-        train(
-            config,
-            seed=args.seed,
-            out=out,
-            progress=not args.quiet,
-            trackers=trackers,
-            **_eval_options(args),
-        )
+    with run_lock(out):
+        # refused (or, with --force, cleared) before the trackers open their logs in it
+        claim_run_dir(out, config, args.seed, force=args.force)
+        print(f"training {kind} on {env_id} for {config.total_steps:,} steps -> {out}")
+        start = time.perf_counter()
+        with _trackers(args, out, config) as trackers:
+            train(
+                config,
+                seed=args.seed,
+                out=out,
+                progress=not args.quiet,
+                trackers=trackers,
+                **_eval_options(args),
+            )
     print(f"done in {time.perf_counter() - start:.0f}s; checkpoint in {out / 'checkpoints'}")
     return 0
+
+
+def _run_dir(name: str, flag: str) -> Path:
+    """A run directory named on the command line; an empty name (the current directory)
+    is refused."""
+    if not name.strip():
+        raise ValueError(f"{flag} is empty; name a run directory (e.g. runs/NAME)")
+    return Path(name)
 
 
 def _eval_options(args: argparse.Namespace) -> dict:
@@ -112,6 +125,7 @@ def _trackers(args: argparse.Namespace, run: Path, config):
 
 def cmd_quickstart(args: argparse.Namespace) -> int:
     from gpbppo.cli.evaluate import QUALITY_NOTE, evaluation_rows, print_table
+    from gpbppo.files import atomic_write_text
     from gpbppo.policy import load_policy
     from gpbppo.ppo.config import PPOConfig
     from gpbppo.preferences import SELECTED_PREFERENCES
@@ -129,7 +143,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
         f"({config.num_envs} envs, seed {args.seed}) -> {out}"
     )
     start = time.perf_counter()
-    train(config, seed=args.seed, out=out, progress=not args.quiet)
+    train(config, seed=args.seed, out=out, progress=not args.quiet, force=args.force)
     print(f"    trained in {time.perf_counter() - start:.0f}s")
     policy = load_policy(out)
     print(
@@ -148,7 +162,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
         f"{100 * mean_frac:.1f}% of the optimum of the same episodes on average (the thesis "
         f"trains 9e6 steps; try `gpbppo train --steps 9e6`). Checkpoint: {out}"
     )
-    (out / "quickstart.json").write_text(json.dumps(rows, indent=2))
+    atomic_write_text(out / "quickstart.json", json.dumps(rows, indent=2))
     return 0
 
 
@@ -169,6 +183,7 @@ def add_parsers(sub) -> None:
     q.add_argument("--episodes", type=positive_int, default=500, help="episodes per preference")
     q.add_argument("--seed", type=nonnegative_int, default=0)
     q.add_argument("--out", default="runs/quickstart", help="run directory")
+    q.add_argument("--force", action="store_true", help="replace another run already in --out")
     q.add_argument("--quiet", action="store_true", help="no progress bars")
     q.set_defaults(func=cmd_quickstart)
 
@@ -194,7 +209,17 @@ def add_parsers(sub) -> None:
         "(repeatable; the fields, their types and defaults are listed below)",
     )
     t.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the run")
-    t.add_argument("--out", default=None, help="run directory of a new run (e.g. runs/NAME)")
+    t.add_argument(
+        "--out",
+        default=None,
+        help="run directory of a new run (e.g. runs/NAME); refused if it holds another run",
+    )
+    t.add_argument(
+        "--force",
+        action="store_true",
+        help="with --out: replace the run already there (its run.json, metrics, checkpoints "
+        "and tracker logs are deleted first)",
+    )
     t.add_argument(
         "--resume",
         default=None,

@@ -53,6 +53,16 @@ def equally_spaced_preferences(num_objectives: int, count: int, seed: int = 42) 
 # MORL-Baselines' name, used in the README and docs/mo-gymnasium.md
 equally_spaced_weights = equally_spaced_preferences
 
+# MORL-Baselines' EUM is over this many equally spaced weights, whatever weights made the front
+# (its multi-policy agents' ``train(num_eval_weights_for_eval=50)``, passed on as
+# ``common.evaluation.log_all_multi_policy_metrics(n_sample_weights=...)``)
+MORL_BASELINES_EUM_WEIGHTS = 50
+
+
+def morl_baselines_eum_preferences(num_objectives: int) -> np.ndarray:
+    """``(50, K)``: the equally spaced preferences MORL-Baselines takes the EUM over."""
+    return equally_spaced_preferences(num_objectives, MORL_BASELINES_EUM_WEIGHTS)
+
 
 # environments whose MO-Gymnasium ``pareto_front`` is an upper bound to compare against: only
 # deep-sea-treasure's (exact: deterministic). Not resource-gathering's: its three points are
@@ -141,6 +151,24 @@ class FrontEvaluation:
             out["eval/hypervolume_fraction"] = out["eval/hypervolume"] / out["front/hypervolume"]
             out["eval/eum_fraction"] = out["eval/eum"] / out["front/eum"]
         return out
+
+    def table(self) -> list[dict]:
+        """The front per evaluated preference, one row each: ``preference (K,)``,
+        ``return (K,)`` (undiscounted mean) and ``discounted_return (K,)`` (the front's point),
+        as lists (``results_io.write_csv`` expands them to ``preference_0, ...``)."""
+        return [
+            {
+                "preference": [float(v) for v in w],
+                "return": [float(v) for v in ret],
+                "discounted_return": [float(v) for v in disc],
+            }
+            for w, ret, disc in zip(
+                self.preferences,
+                self.objective_returns,
+                self.discounted_objective_returns,
+                strict=True,
+            )
+        ]
 
 
 def _evaluate_on_host(

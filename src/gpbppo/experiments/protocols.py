@@ -107,12 +107,16 @@ def front(
 
 # ------------------------------------------------------------------------- 2. compare
 def _paired(policy: Policy, results: EpisodeResults, key: jax.Array) -> list[dict]:
-    """``paired_summary`` of ``results`` against the optimum of its own episodes (one empty
-    dict per preference off the gathering grids, where no optimum is defined)."""
+    """``paired_summary`` of ``results`` against the optimum of its own episodes, without its
+    ``preference`` (the rows keep the protocol's own), or one empty dict per preference off the
+    gathering grids, where no optimum is defined."""
     optimum = evaluation_optimum(policy, results, key)
     if optimum is None:
         return [{} for _ in results.preferences]
-    return paired_summary(results, optimum)
+    return [
+        {name: value for name, value in row.items() if name != "preference"}
+        for row in paired_summary(results, optimum)
+    ]
 
 
 def compare(

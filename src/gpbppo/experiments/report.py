@@ -9,6 +9,7 @@ from pathlib import Path
 
 from gpbppo import plots
 from gpbppo._version import __version__
+from gpbppo.files import atomic_write_text
 from gpbppo.preferences import format_preference
 from gpbppo.reference import (
     THESIS_DISTINCT_PREFERENCES,
@@ -308,6 +309,4 @@ def write_report(out: Path, title: str, env_id: str, notes: list[str]) -> Path:
         raise ValueError(
             f"{results} holds no results files (run `gpbppo eval ... --out {results}`)"
         )
-    path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return atomic_write_text(out / "report.md", "\n".join(lines) + "\n")

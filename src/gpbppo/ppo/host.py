@@ -61,6 +61,7 @@ class HostPPO(PPO):
             obs=jnp.asarray(obs),
             episode_return=jnp.zeros_like(runner.episode_return),
             episode_rewards=jnp.zeros_like(runner.episode_rewards),
+            episode_length=jnp.zeros_like(runner.episode_length),
         )
 
     # ----------------------------------------------------------- compiled

@@ -48,7 +48,10 @@ class RewardStats:
 class RunnerState:
     """Everything one training run carries from update to update.
 
-    Checkpoints of earlier versions also hold ``fixed_preference`` (standard PPO's preference,
+    ``episode_length`` is newer than the first checkpoints: one that lacks it resumes with
+    zeros there (``LATER_FIELDS``), which only shortens the first ``charts/episodic_length``
+    of the episodes running at the resume. Checkpoints of earlier versions also hold
+    ``fixed_preference`` (standard PPO's preference,
     a 1/K placeholder for GPB PPO): a fixed preference is ``preference``'s rows, so the field
     is gone and loading such a checkpoint ignores that array.
     """
@@ -61,6 +64,7 @@ class RunnerState:
     episodes_since_resample: jax.Array  # (num_envs,) int32
     episode_return: jax.Array  # (num_envs,) scalarised return of the running episode
     episode_rewards: jax.Array  # (num_envs, K) objective rewards of the running episode
+    episode_length: jax.Array  # (num_envs,) int32 steps of the running episode
     reward_stats: RewardStats
     key: jax.Array
     update: jax.Array  # () int32, updates done so far
@@ -81,6 +85,23 @@ class Transition:
     next_obs: jax.Array  # (N, *observation_shape) the observation reached, before auto-reset
     episode_return: jax.Array  # (N,) the finished episode's return where done
     episode_rewards: jax.Array  # (N, K) the finished episode's objective rewards where done
+    episode_length: jax.Array  # (N,) int32 the finished episode's length where done
+
+
+# RunnerState fields added after checkpoints were first written: restored from the fresh
+# runner's values where a checkpoint lacks them (``later_field_defaults``)
+LATER_FIELDS = ("episode_length",)
+
+
+def later_field_defaults(template: RunnerState, arrays: dict, prefix: str = "state") -> dict:
+    """``arrays`` (a checkpoint's ``{prefix/field: array}``) with each ``LATER_FIELDS`` array
+    it lacks taken from ``template`` (a fresh ``init``), so older checkpoints still resume."""
+    missing = {
+        f"{prefix}/{name}": np.asarray(getattr(template, name))
+        for name in LATER_FIELDS
+        if f"{prefix}/{name}" not in arrays
+    }
+    return {**arrays, **missing}
 
 
 @pytree_dataclass
@@ -95,14 +116,30 @@ class Minibatch:
 
 METRIC_NAMES = (
     "charts/episodic_return",
+    "charts/episodic_length",
     "charts/episodes",
     "charts/learning_rate",
     "losses/policy_loss",
     "losses/value_loss",
     "losses/entropy",
     "losses/approx_kl",
+    "losses/old_approx_kl",
     "losses/clipfrac",
+    "losses/explained_variance",
 )
+
+
+def explained_variance(values: jax.Array, returns: jax.Array) -> jax.Array:
+    """CleanRL's ``losses/explained_variance``: ``1 - var(returns - values) / var(returns)``
+    over the whole batch (any shape, e.g. ``(T, N)``); 1 is a perfect critic, 0 no better
+    than a constant, and it can go negative. The trainer passes the vector critic's values and
+    GAE's return targets scalarised by each step's preference (``w . V``, ``w . G``: the
+    quantities the policy's advantage is made of), in the reward scale the critic learns
+    (normalised when ``normalize_rewards``). Where the returns do not vary it is 0 (CleanRL
+    gives NaN, which the divergence check on ``losses/*`` would take for a blow-up)."""
+    var_returns = jnp.var(returns)
+    ratio = jnp.var(returns - values) / jnp.where(var_returns > 0, var_returns, 1.0)
+    return jnp.where(var_returns > 0, 1.0 - ratio, 0.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,6 +237,7 @@ class PPO:
             episodes_since_resample=jnp.zeros((c.num_envs,), jnp.int32),
             episode_return=zeros,
             episode_rewards=jnp.zeros((c.num_envs, k), jnp.float32),
+            episode_length=jnp.zeros((c.num_envs,), jnp.int32),
             reward_stats=RewardStats(
                 mean=jnp.zeros(()), var=jnp.ones(()), count=jnp.asarray(1e-4), discounted=zeros
             ),
@@ -253,6 +291,7 @@ class PPO:
 
         episode_return = runner.episode_return + scalarize(reward, runner.preference)
         episode_rewards = runner.episode_rewards + reward
+        episode_length = runner.episode_length + 1
         transition = Transition(
             obs=runner.obs,
             action=action,
@@ -265,6 +304,7 @@ class PPO:
             next_obs=final_obs,
             episode_return=episode_return,
             episode_rewards=episode_rewards,
+            episode_length=episode_length,
         )
         # each env draws a fresh preference after every `resample_every` finished episodes
         # (with a fixed preference there is nothing to draw: the rows stay as they are)
@@ -280,6 +320,7 @@ class PPO:
             episodes_since_resample=jnp.where(resample, 0, count),
             episode_return=jnp.where(done, 0.0, episode_return),
             episode_rewards=jnp.where(done[:, None], 0.0, episode_rewards),
+            episode_length=jnp.where(done, 0, episode_length),
         )
         return runner, transition
 
@@ -352,11 +393,13 @@ class PPO:
         total = policy_loss + c.vf_coef * value_loss - c.ent_coef * entropy
         log_ratio = log_prob - batch.log_prob
         approx_kl = jnp.mean(jnp.exp(log_ratio) - 1.0 - log_ratio)
+        old_approx_kl = jnp.mean(-log_ratio)  # CleanRL's first estimator, logged beside it
         return total, {
             "losses/policy_loss": policy_loss,
             "losses/value_loss": value_loss,
             "losses/entropy": entropy,
             "losses/approx_kl": approx_kl,
+            "losses/old_approx_kl": old_approx_kl,
             "losses/clipfrac": clipfrac,
         }
 
@@ -400,9 +443,14 @@ class PPO:
             "charts/episodes": episodes,
             "charts/episodic_return": (traj.episode_return * traj.done).sum()
             / jnp.maximum(episodes, 1),
+            "charts/episodic_length": (traj.episode_length * traj.done).sum()
+            / jnp.maximum(episodes, 1),
             "charts/objective_rewards": (traj.episode_rewards * traj.done[..., None]).sum((0, 1))
             / jnp.maximum(episodes, 1),
         }
+        metrics["losses/explained_variance"] = explained_variance(
+            scalarize(traj.value, traj.preference), scalarize(targets, traj.preference)
+        )
         return runner.replace(reward_stats=reward_stats), batch, metrics
 
     def learn(self, runner: RunnerState, batch: Minibatch) -> tuple[RunnerState, dict]:

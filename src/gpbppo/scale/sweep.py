@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import warnings
 from pathlib import Path
 
 import jax
@@ -19,6 +20,7 @@ import numpy as np
 
 from gpbppo.envs.registry import canonical_id, make
 from gpbppo.evaluation.rollout import evaluate
+from gpbppo.files import atomic_write_text
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.preferences import SELECTED_PREFERENCES
 from gpbppo.reference import ceiling
@@ -61,7 +63,8 @@ def train_and_evaluate(
             "fraction_of_ceiling": float(np.mean(fractions)) if fractions else None,
             "returns": [float(m) for m in means],
         }
-        Path(out, EVAL_FILE).write_text(json.dumps(row))
+        # written whole or not at all: the file is the task's done-marker
+        atomic_write_text(Path(out, EVAL_FILE), json.dumps(row))
         rows.append(row)
     return rows
 
@@ -118,6 +121,8 @@ def sweep(
                 )
             )
             layout += [(name, point, values, s, o) for s, o in zip(block, outs, strict=True)]
+    for task in tasks:
+        _discard_unreadable(task.outputs)
     report = run_tasks(tasks, backend, progress)
     rows = []
     for name, point, values, seed, run in layout:
@@ -152,6 +157,24 @@ def sweep(
     }
     write_json(out / "sweep.json", summary)
     return summary
+
+
+def _read_eval(path: Path) -> dict | None:
+    """A run's ``eval.json``, or None if it is missing or not a whole result."""
+    try:
+        row = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    return row if isinstance(row, dict) and "mean_return" in row else None
+
+
+def _discard_unreadable(paths) -> None:
+    """Delete ``eval.json`` files that are not whole results (an empty one left by a crash
+    of an earlier version), so that their task counts as not done and runs again."""
+    for path in paths:
+        if Path(path).exists() and _read_eval(path) is None:
+            warnings.warn(f"{path} is not a complete result; its task runs again", stacklevel=3)
+            Path(path).unlink()
 
 
 def _point_summary(rows: list[dict]) -> list[dict]:
