@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv, parse_layout
-from gpbppo.networks import init_params, layer_names
+from gpbppo.networks import ActorCritic, init_params, layer_names
 from gpbppo.policy import policy_from_params
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
@@ -75,3 +75,13 @@ def reading_policy(env_id="gather-2obj", beta=6.0, seed=0):
     p[output_layer] = {"kernel": logits, "bias": np.zeros_like(p[output_layer]["bias"])}
     params = {"params": jax.tree.map(jnp.asarray, p)}
     return policy_from_params(config, params, {"file": f"reading-{env_id}"})
+
+
+def fixed_action_params(net_params, action):
+    """Parameters of the 8-action, 2-objective ``ActorCritic`` whose actor always prefers
+    ``action`` overwhelmingly."""
+    head = layer_names(ActorCritic(num_actions=8, num_objectives=2))["actor_output"]
+    p = jax.tree.map(lambda x: x, net_params)
+    p["params"][head]["kernel"] = jnp.zeros_like(p["params"][head]["kernel"])
+    p["params"][head]["bias"] = jnp.zeros(8).at[action].set(100.0)
+    return p

@@ -4,7 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import scene
+from conftest import (
+    fixed_action_params,  # noqa: E402
+    scene,
+)
 
 import gpbppo
 from gpbppo.evaluation.episodes import (
@@ -15,20 +18,11 @@ from gpbppo.evaluation.episodes import (
     simulate,
     without_truncation,
 )
-from gpbppo.networks import ActorCritic, init_params, layer_names
+from gpbppo.networks import ActorCritic, init_params
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
 
 C_RIGHT = 7
-
-
-def fixed_action_params(net_params, action):
-    """Parameters whose actor always prefers ``action`` overwhelmingly."""
-    head = layer_names(ActorCritic(num_actions=8, num_objectives=2))["actor_output"]
-    p = jax.tree.map(lambda x: x, net_params)
-    p["params"][head]["kernel"] = jnp.zeros_like(p["params"][head]["kernel"])
-    p["params"][head]["bias"] = jnp.zeros(8).at[action].set(100.0)
-    return p
 
 
 def _everything(env, env_params, step):

@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import fixed_action_params  # noqa: E402
 
 import gpbppo
 from gpbppo.evaluation.scenarios import (
@@ -17,7 +18,7 @@ from gpbppo.evaluation.scenarios import (
     time_shift_rewards,
     validate_region_preferences,
 )
-from gpbppo.networks import ActorCritic, init_params, layer_names
+from gpbppo.networks import ActorCritic, init_params
 from gpbppo.preferences import SELECTED_PREFERENCES
 
 
@@ -27,16 +28,6 @@ def setup():
     network = ActorCritic(num_actions=8, num_objectives=2)
     net_params = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
     return env, params, network, net_params
-
-
-def fixed_action_params(net_params, action):
-    """Parameters whose actor always prefers ``action`` overwhelmingly."""
-    head = layer_names(ActorCritic(num_actions=8, num_objectives=2))["actor_output"]
-    p = jax.tree.map(lambda x: x, net_params)
-    kernel = p["params"][head]["kernel"]
-    p["params"][head]["kernel"] = jnp.zeros_like(kernel)
-    p["params"][head]["bias"] = jnp.zeros(8).at[action].set(100.0)
-    return p
 
 
 @pytest.mark.parametrize(
