@@ -133,7 +133,7 @@ def policy_from_params(
     """The policy of ``params`` trained with ``config``. ``env`` (with its ``env_params``):
     the environment already built for ``config`` (a trainer's), else it is built here."""
     if env is None:
-        loaded = load_env(config.env_id, config.rollout)
+        loaded = load_env(config.env_id, config.rollout, config.observe_time)
         env, env_params = loaded.env, loaded.params
     return Policy(make_network(config, env), params, config, env, env_params, meta or {})
 
@@ -147,7 +147,7 @@ def load_policy(path: str | Path) -> Policy:
             config = PPOConfig.from_dict(meta["config"])
         except (KeyError, TypeError, ValueError) as err:
             raise CheckpointError(f"{file} has an invalid config in its header ({err})") from err
-        loaded = load_env(config.env_id, config.rollout)
+        loaded = load_env(config.env_id, config.rollout, config.observe_time)
         network = make_network(config, loaded.env)
         template = init_params(network, jax.random.PRNGKey(0), loaded.env.observation_shape)
         params = unflatten_named(template, arrays, "state/params")

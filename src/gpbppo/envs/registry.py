@@ -124,7 +124,13 @@ def make_from_spec(spec: GatheringSpec) -> tuple[GatheringEnv, EnvParams]:
             f"region map uses regions up to {num_regions - 1} but never region(s) {missing}: "
             "number the regions 0..R-1"
         )
-    env = GatheringEnv(spec.height, spec.width, spec.num_objectives, spec.items_per_objective)
+    env = GatheringEnv(
+        spec.height,
+        spec.width,
+        spec.num_objectives,
+        spec.items_per_objective,
+        time_horizon=spec.max_steps if spec.observe_time else None,
+    )
     params = EnvParams(
         walls=jnp.asarray(walls),
         max_steps=jnp.asarray(spec.max_steps, jnp.int32),
@@ -171,13 +177,19 @@ class LoadedEnv:
         return self.env.num_objectives
 
 
-def load_env(env_id: str, rollout: str = "auto") -> LoadedEnv:
+def load_env(env_id: str, rollout: str = "auto", observe_time: bool = False) -> LoadedEnv:
     """Build ``env_id`` for ``rollout`` (see ``env_kind``): ``make`` for a JAX environment,
-    ``mo_gym.host_spec`` for a MO-Gymnasium one. ``ValueError`` (``UnknownEnvironment`` for an
-    unknown id) naming what does not fit."""
+    ``mo_gym.host_spec`` for a MO-Gymnasium one; ``observe_time`` (gathering variants only) adds
+    the time-to-go plane and makes the horizon terminal (``GatheringSpec.observe_time``).
+    ``ValueError`` (``UnknownEnvironment`` for an unknown id) naming what does not fit."""
     kind = env_kind(env_id, rollout)
+    if observe_time and not kind.gathering:
+        raise ValueError(
+            f"observe_time adds a plane to the gathering grids' observation; {env_id} is not "
+            "a gathering variant"
+        )
     if kind.is_jax:
-        env, params = make(env_id)
+        env, params = make(env_id, **({"observe_time": True} if observe_time else {}))
         return LoadedEnv(kind, env, params)
     try:
         from gpbppo.envs.mo_gym import host_spec

@@ -75,6 +75,10 @@ class PPOConfig:
     """Divide reward vectors by a running std of the discounted scalarised return."""
     normalize_advantages: bool = True
     """Normalise the scalarised advantages of each minibatch to zero mean and unit std."""
+    observe_time: bool = False
+    """Gathering grids: observe the time to go as one more input plane and treat the horizon as
+    terminal (no bootstrap). The thesis does neither, which makes its objective an infinite-
+    horizon discounted one scored over a finite episode (docs/spec.md §3)."""
     conv_features: tuple[int, ...] = (32, 32)
     """Channels of each 3x3 conv layer of the grid trunk (gathering environments)."""
     trunk_features: int = 128

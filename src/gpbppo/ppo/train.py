@@ -171,7 +171,7 @@ class PPO:
                 f"{config.env_id} is stepped in {kind.rollout}, not in {cls.rollout} as "
                 f"{cls.__name__} steps it: build its trainer with gpbppo.ppo.make_trainer"
             )
-        loaded = load_env(config.env_id, config.rollout)
+        loaded = load_env(config.env_id, config.rollout, config.observe_time)
         return cls(config, loaded.env, loaded.params, make_network(config, loaded.env))
 
     def close(self) -> None:

@@ -1,13 +1,17 @@
 """Multi-objective item gathering (docs/spec.md §1): pure-JAX dynamics, vector rewards.
 
-Observation: ``(H, W, 2 + K)`` float32 layers ``[free, agent, items of objective 1..K]``.
+Observation: ``(H, W, 2 + K)`` float32 layers ``[free, agent, items of objective 1..K]``; with
+    ``time_horizon`` set, one more constant plane holding the time to go ``(T - t) / T``.
     The thesis' preference planes are appended by the network (``networks.augment``), so one
     observation can be paired with any preference (needed when the preference shifts).
 Actions: 8 discrete; 0-3 move up/down/left/right, 4-7 collect up/down/left/right.
     A move into a wall, the border or an item leaves the agent in place. A collect towards an
     adjacent item of objective ``k`` steps into that cell, removes the item, and yields ``e_k``.
 Reward: ``(K,)`` float32 vector; never scalarised here.
-Termination: never; truncation after ``params.max_steps`` steps (bootstrap the value).
+Termination: never, and truncation after ``params.max_steps`` steps (bootstrap the value): the
+    thesis' setting, in which time is not observed. With ``time_horizon`` the time is part of the
+    observation, so the horizon is a true terminal state instead: the episode *terminates* after
+    ``params.max_steps`` steps (Pardo et al., 2018, "Time Limits in Reinforcement Learning").
 """
 
 from __future__ import annotations
@@ -62,12 +66,17 @@ class GatheringEnv(AutoReset):
         height, width: grid size ``H x W``.
         num_objectives: ``K``, one item type per objective.
         items_per_objective: ``n`` items of each type placed at reset.
+        time_horizon: ``T`` of the time-to-go plane, or None (the thesis) for no time plane.
+            Static rather than read from ``params.max_steps``: evaluation lifts that limit
+            (``evaluation.episodes.without_truncation``) and must still show the time to go
+            the policy was trained with.
     """
 
     height: int
     width: int
     num_objectives: int
     items_per_objective: int
+    time_horizon: int | None = None
 
     @property
     def num_actions(self) -> int:
@@ -75,7 +84,11 @@ class GatheringEnv(AutoReset):
 
     @property
     def observation_shape(self) -> tuple[int, int, int]:
-        return (self.height, self.width, 2 + self.num_objectives)
+        return (self.height, self.width, 2 + self.num_objectives + self.observes_time)
+
+    @property
+    def observes_time(self) -> bool:
+        return self.time_horizon is not None
 
     @property
     def num_items(self) -> int:
@@ -110,7 +123,7 @@ class GatheringEnv(AutoReset):
     ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array]:
         """One transition without auto-reset.
 
-        Returns ``(obs (H, W, 2+K), state, reward (K,), terminated (), truncated ())``.
+        Returns ``(obs (H, W, C), state, reward (K,), terminated (), truncated ())``.
         ``key`` is unused (the dynamics are deterministic) and kept for the functional contract.
         """
         del key
@@ -135,13 +148,16 @@ class GatheringEnv(AutoReset):
         reward = (collected & (jnp.arange(1, self.num_objectives + 1) == item)).astype(jnp.float32)
         time = state.time + 1
         new_state = EnvState(agent_pos=agent_pos, items=items, time=time)
-        terminated = jnp.zeros((), bool)
-        truncated = time >= params.max_steps
+        at_limit = time >= params.max_steps
+        # time observed: the limit is a terminal state; else a truncation to bootstrap through
+        terminated = at_limit if self.observes_time else jnp.zeros((), bool)
+        truncated = jnp.zeros((), bool) if self.observes_time else at_limit
         return self.observe(new_state, params), new_state, reward, terminated, truncated
 
     # ------------------------------------------------------------ observation
     def observe(self, state: EnvState, params: EnvParams) -> jax.Array:
-        """Observation layers ``(H, W, 2 + K)`` float32: free, agent, items per objective."""
+        """Observation layers ``(H, W, C)`` float32: free, agent, items per objective, and with
+        ``time_horizon`` the time to go ``max(T - t, 0) / T`` (1 at reset, 0 at the horizon)."""
         free = (~params.walls).astype(jnp.float32)
         agent = (
             jnp.zeros((self.height, self.width), jnp.float32)
@@ -150,7 +166,11 @@ class GatheringEnv(AutoReset):
         )
         kinds = jnp.arange(1, self.num_objectives + 1, dtype=jnp.int32)
         items = (state.items[..., None] == kinds).astype(jnp.float32)  # (H, W, K)
-        return jnp.concatenate([free[..., None], agent[..., None], items], axis=-1)
+        layers = [free[..., None], agent[..., None], items]
+        if self.observes_time:
+            to_go = jnp.maximum(self.time_horizon - state.time, 0) / self.time_horizon
+            layers.append(jnp.full((self.height, self.width, 1), to_go, jnp.float32))
+        return jnp.concatenate(layers, axis=-1)
 
     def region_of(self, state: EnvState, params: EnvParams) -> jax.Array:
         """Region index (scalar int32) of the agent's cell."""

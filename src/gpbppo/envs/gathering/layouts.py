@@ -84,6 +84,9 @@ class GatheringSpec:
     walls: tuple[str, ...] | None = None
     region_map: tuple[str, ...] | None = None
     description: str = ""
+    observe_time: bool = False
+    """Add the time-to-go plane and make the horizon terminal (``GatheringEnv.time_horizon``);
+    False in the thesis' presets."""
 
 
 def _one_hot_regions(num_objectives: int) -> tuple[tuple[float, ...], ...]:
