@@ -34,9 +34,11 @@ ROOT = "gpbppo"
 LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     (
         0,
-        "foundations: pytrees, version, files, results files, reference numbers, compile cache",
+        "foundations: pytrees, version, files, results files, reference numbers, compile "
+        "cache, config presets",
         (
             "gpbppo._version",
+            "gpbppo.presets",
             "gpbppo.compilation_cache",
             "gpbppo.struct",
             "gpbppo.files",

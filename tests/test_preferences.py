@@ -129,3 +129,28 @@ def test_format_preference():
     # float32 entries print as the decimals they stand for, not 0.699999988079071
     assert format_preference(np.float32([0.7, 0.3])) == "[0.7,0.3]"
     assert format_preference([1 / 3, 2 / 3]) == "[0.3333,0.6667]"
+
+
+def test_corner_mixture_draws_corners_at_its_rate_and_dirichlet_otherwise():
+    import jax
+
+    from gpbppo.preferences import make_sampler
+
+    draws = np.asarray(make_sampler("corners:0.3", 3)(jax.random.PRNGKey(0), (20000,)))
+    np.testing.assert_allclose(draws.sum(-1), 1.0, atol=1e-5)
+    at_corner = draws.max(-1) == 1.0
+    assert abs(at_corner.mean() - 0.3) < 0.02
+    # each corner about equally often; the others strictly inside the simplex almost surely
+    counts = np.bincount(draws[at_corner].argmax(-1), minlength=3)
+    assert counts.min() > 0.8 * counts.mean()
+    assert (draws[~at_corner].max(-1) < 1.0).all()
+    never = np.asarray(make_sampler("corners:0", 2)(jax.random.PRNGKey(1), (1000,)))
+    assert (never.max(-1) < 1.0).all()
+
+
+@pytest.mark.parametrize("bad", ["corners", "corners:", "corners:1.5", "corners:nan", "corner:0.2"])
+def test_bad_samplings_are_refused_with_the_grammar(bad):
+    from gpbppo.ppo import PPOConfig
+
+    with pytest.raises(ValueError, match="corners:P"):
+        PPOConfig(sampling=bad).validate()

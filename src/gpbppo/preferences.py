@@ -14,7 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 
 SIMPLEX_TOL = 1e-6
+# the thesis' three training granularities (docs/spec.md §2)
 SAMPLINGS = ("float", "0.05", "0.1")
+# beyond the thesis: "corners:P" mixes Dirichlet(1) with the K corners (one-hot preferences)
+CORNERS = "corners"
 
 # the selected preferences of the thesis' comparison (docs/spec.md §4.2)
 SELECTED_PREFERENCES: dict[int, tuple[tuple[float, ...], ...]] = {
@@ -124,19 +127,65 @@ def sample_grid(key: jax.Array, grid: jax.Array, shape: tuple[int, ...] = ()) ->
     return grid[index]
 
 
+def corner_probability(sampling: str) -> float | None:
+    """``P`` of a ``"corners:P"`` sampling (a number in [0, 1]); None for any other text.
+    ``ValueError`` for a ``corners:`` sampling whose ``P`` is not such a number."""
+    if not isinstance(sampling, str) or not sampling.startswith(CORNERS + ":"):
+        return None
+    text = sampling[len(CORNERS) + 1 :]
+    try:
+        p = float(text)
+    except ValueError:
+        p = float("nan")
+    if not 0.0 <= p <= 1.0:  # NaN fails too
+        raise ValueError(
+            f"sampling {sampling!r}: the corner probability P of corners:P must be a number in "
+            "[0, 1] (e.g. corners:0.2)"
+        )
+    return p
+
+
+def validate_sampling(sampling: str, name: str = "sampling") -> str:
+    """``sampling`` if it names a training distribution, else ``ValueError`` listing them."""
+    if sampling in SAMPLINGS or corner_probability(sampling) is not None:
+        return sampling
+    raise ValueError(
+        f"{name} must be one of {', '.join(SAMPLINGS)} or {CORNERS}:P (P in [0, 1]), "
+        f"got {sampling!r}"
+    )
+
+
+def sample_with_corners(
+    key: jax.Array, num_objectives: int, probability: float, shape: tuple[int, ...] = ()
+) -> jax.Array:
+    """``(*shape, K)``: each draw a uniformly chosen corner ``e_k`` with ``probability``, else
+    Dirichlet(1). Why: at a corner the off-preference items are worth exactly nothing, the
+    case a preference-agnostic policy gets most wrong, and Dirichlet(1) almost never draws it."""
+    mix_key, corner_key, dirichlet_key = jax.random.split(key, 3)
+    corner = jax.nn.one_hot(
+        jax.random.randint(corner_key, shape, 0, num_objectives), num_objectives
+    )
+    inner = sample_dirichlet(dirichlet_key, num_objectives, shape)
+    at_corner = jax.random.bernoulli(mix_key, probability, shape)[..., None]
+    return jnp.where(at_corner, corner, inner)
+
+
 def make_sampler(
     sampling: str, num_objectives: int
 ) -> Callable[[jax.Array, tuple[int, ...]], jax.Array]:
-    """A pure ``sample(key, shape) -> (*shape, K)`` for a training granularity.
+    """A pure ``sample(key, shape) -> (*shape, K)`` for a training distribution.
 
-    ``"float"``: Dirichlet(1); ``"0.05"`` / ``"0.1"``: uniform over that simplex grid.
+    ``"float"``: Dirichlet(1); ``"0.05"`` / ``"0.1"``: uniform over that simplex grid;
+    ``"corners:P"``: a corner with probability ``P``, else Dirichlet(1).
     """
+    validate_sampling(sampling)
     if sampling == "float":
         return lambda key, shape=(): sample_dirichlet(key, num_objectives, shape)
     if sampling in ("0.05", "0.1"):
         grid = jnp.asarray(simplex_grid(num_objectives, float(sampling)))
         return lambda key, shape=(): sample_grid(key, grid, shape)
-    raise ValueError(f"sampling must be one of {', '.join(SAMPLINGS)}, got {sampling!r}")
+    p = corner_probability(sampling)
+    return lambda key, shape=(): sample_with_corners(key, num_objectives, p, shape)
 
 
 def scalarize(vector, preference):

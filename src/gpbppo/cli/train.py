@@ -14,6 +14,7 @@ from pathlib import Path
 
 from gpbppo.cli.common import HelpFormatter, nonnegative_int, positive_int
 from gpbppo.cli.fields import add_config_option, fields_epilog, parse_overrides
+from gpbppo.presets import PRESETS, THESIS, preset_names
 
 # config field -> its flag on `gpbppo train` (the others: --set FIELD=VALUE)
 TRAIN_FLAGS = {
@@ -55,22 +56,27 @@ def cmd_train(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise ValueError("give --out DIR for a new run, or --resume DIR to continue one")
-    overrides = parse_overrides(args.set, flags=TRAIN_FLAGS)
-    env_id = args.env_id.removesuffix("-v0") if is_gathering(args.env_id) else args.env_id
-    preference = None
-    if args.preference is not None:
-        preference = tuple(float(v) for v in parse_preference(args.preference))
+    overrides = parse_overrides(args.set, flags=TRAIN_FLAGS | {"preset": "--preset"})
+    # the flags given win over the preset's values (the flags' defaults are None: not given)
     flagged = {name: getattr(args, name) for name in TRAIN_FLAGS}
-    flagged.update(env_id=env_id, preference=preference)
+    flagged = {name: value for name, value in flagged.items() if value is not None}
+    if "env_id" in flagged and is_gathering(flagged["env_id"]):
+        flagged["env_id"] = flagged["env_id"].removesuffix("-v0")
+    if "preference" in flagged:
+        flagged["preference"] = tuple(float(v) for v in parse_preference(flagged["preference"]))
     # checked here without the environment; its length against the environment's objectives
     # once, where the trainer builds it (one environment per run)
-    config = PPOConfig(**flagged, **overrides).validate()
+    config = PPOConfig.from_preset(args.preset, **flagged, **overrides).validate()
+    env_id, preference = config.env_id, config.preference
     out = _run_dir(args.out, "--out")
     kind = f"standard PPO at {format_preference(preference)}" if preference else "GPB PPO"
     with run_lock(out):
         # refused (or, with --force, cleared) before the trackers open their logs in it
         claim_run_dir(out, config, args.seed, force=args.force)
-        print(f"training {kind} on {env_id} for {config.total_steps:,} steps -> {out}")
+        print(
+            f"training {kind} on {env_id} for {config.total_steps:,} steps (preset "
+            f"{config.preset}) -> {out}"
+        )
         start = time.perf_counter()
         with _trackers(args, out, config) as trackers:
             train(
@@ -195,12 +201,25 @@ def add_parsers(sub) -> None:
         epilog=fields_epilog(set(TRAIN_FLAGS)),
         formatter_class=HelpFormatter,
     )
-    config = t.add_argument_group("config (PPOConfig fields; the others with --set)")
+    config = t.add_argument_group(
+        "config (PPOConfig fields; the others with --set; the defaults shown are the thesis "
+        "preset's, and a flag given wins over --preset)"
+    )
+    config.add_argument(
+        "--preset",
+        default=THESIS,
+        choices=preset_names(),
+        help="the config to start from: "
+        + "; ".join(f"{p.name}: {p.description}" for p in PRESETS.values())
+        + f" (default: {THESIS})",
+    )
     for name, flag in TRAIN_FLAGS.items():
         if name == "preference":  # parsed by the command: it needs the env's objectives
             add_config_option(config, name, flag, raw=True, metavar="W1,W2,...")
         else:
             add_config_option(config, name, flag)
+    # not given: None, so that the preset's value applies (``cmd_train``)
+    t.set_defaults(**dict.fromkeys(TRAIN_FLAGS))
     config.add_argument(
         "--set",
         action="append",

@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from gpbppo.envs.registry import ROLLOUTS
-from gpbppo.preferences import SAMPLINGS, validate_preference
+from gpbppo.preferences import validate_preference, validate_sampling
 
 VALUE_LOSSES = ("vector", "scalar")
 # the preference modes (``PPOConfig.preference_mode``): GPB PPO samples, standard PPO fixes
@@ -29,6 +29,9 @@ POSITIVE_INTS = (
 class PPOConfig:
     """Hyperparameters of GPB PPO (and of standard PPO, which fixes ``preference``)."""
 
+    preset: str = "thesis"
+    """The preset this config started from (``gpbppo.presets``; "thesis": Table A.1). Recorded in
+    run.json and checkpoints; fields set explicitly may differ from the preset's values."""
     env_id: str = "gather-2obj"
     """Environment id: gather-2obj, gather-3obj, deep-sea-treasure-v0, resource-gathering-v0
     (JAX, ``gpbppo.make``), or any other MO-Gymnasium id such as four-room-v0 (see ``rollout``)."""
@@ -63,7 +66,8 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     """Gradients are clipped to this global norm before each Adam step."""
     sampling: str = "float"
-    """Training preference distribution: "float" (Dirichlet(1)), "0.05" or "0.1" (simplex grids)."""
+    """Training preference distribution: "float" (Dirichlet(1)), "0.05" or "0.1" (simplex grids),
+    or "corners:P" (a one-hot corner with probability P, else Dirichlet(1))."""
     preference: tuple[float, ...] | None = None
     """Fixed preference for every environment: standard PPO. ``None``: GPB PPO (sampled)."""
     resample_every: int = 4
@@ -117,6 +121,14 @@ class PPOConfig:
     def replace(self, **changes) -> PPOConfig:
         return dataclasses.replace(self, **changes)
 
+    @classmethod
+    def from_preset(cls, name: str = "thesis", **changes) -> PPOConfig:
+        """The config of preset ``name`` (``gpbppo.presets``) with ``changes`` on top: a
+        preset's values over the defaults, then the caller's, and ``preset`` set to ``name``."""
+        from gpbppo.presets import get_preset  # the presets' values are configs' fields
+
+        return cls(**{**get_preset(name).values, **changes, "preset": name})
+
     # ------------------------------------------------------------- validation
     def validate(self, num_objectives: int | None = None) -> PPOConfig:
         """Check every field; raise ``ValueError`` naming the field, value and expectation."""
@@ -146,10 +158,10 @@ class PPOConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value >= 0):
                 raise ValueError(f"config.{name} must be a number >= 0, got {value!r}")
-        if self.sampling not in SAMPLINGS:
-            raise ValueError(
-                f"config.sampling must be one of {', '.join(SAMPLINGS)}, got {self.sampling!r}"
-            )
+        from gpbppo.presets import get_preset
+
+        get_preset(self.preset)  # ValueError naming the known presets
+        validate_sampling(self.sampling, "config.sampling")
         if self.value_loss not in VALUE_LOSSES:
             raise ValueError(
                 f"config.value_loss must be one of {', '.join(VALUE_LOSSES)}, "
