@@ -157,6 +157,10 @@ def test_sweep_cli_local(tmp_path, capsys):
         "local",
         "--grid",
         "ent_coef=0.0,0.02",
+        "--preference",
+        "1,0",
+        "--preference",
+        "0.5,0.5",
         "--out",
         str(tmp_path),
     ]
@@ -172,7 +176,30 @@ def test_sweep_cli_local(tmp_path, capsys):
         args += ["--set", item]
     assert main(args + ["--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "ent_coef=0 " in out and "ent_coef=0.02" in out and "of the ceiling" in out
-    assert len(_rows(tmp_path)) == 2
+    assert "ent_coef=0 " in out and "ent_coef=0.02" in out
+    assert "of the optimum of the same episodes on average" in out
+    rows = _rows(tmp_path)
+    assert len(rows) == 2
+    for row in rows:  # the paired optimum per preference, and the items collected
+        fractions = [float(row[f"fraction@{w}"]) for w in ("[1,0]", "[0.5,0.5]")]
+        assert all(0.0 <= f <= 1.0 for f in fractions)
+        assert float(row["min_fraction"]) == min(fractions)
+        assert len(row["items@[1,0]"].split("/")) == 2
+    summary = json.loads((tmp_path / "sweep.json").read_text())
+    assert summary["preferences"] == [[1.0, 0.0], [0.5, 0.5]] and summary["preset"] == "thesis"
+    # the fraction of a run is its evaluation against the optimum of the same episodes
+    from gpbppo.evaluation.paired import evaluation_optimum, paired_fraction
+    from gpbppo.policy import load_policy
+
+    run = next(r for r in csv.DictReader(open(tmp_path / "sweep.csv")))["run"]
+    policy = load_policy(run)
+    key = jax.random.PRNGKey(0)
+    results = evaluate(policy, np.array([[1.0, 0.0], [0.5, 0.5]], np.float32), 4, key)
+    expected = paired_fraction(results.returns, evaluation_optimum(policy, results, key).returns)
+    np.testing.assert_allclose(
+        [float(rows[0]["fraction@[1,0]"]), float(rows[0]["fraction@[0.5,0.5]"])],
+        expected.fraction,
+        rtol=1e-6,
+    )
     assert main(["sweep", "--grid", "lr=1", "--out", str(tmp_path), "--backend", "local"]) == 2
     assert "unknown config field" in capsys.readouterr().err

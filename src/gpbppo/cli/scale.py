@@ -18,6 +18,7 @@ from gpbppo.cli.fields import (
     split_assignment,
     split_values,
 )
+from gpbppo.presets import preset_names
 
 # config field -> its flag on `gpbppo sweep`; neither can be swept or given with --set
 SWEEP_FLAGS = {"env_id": "--env", "total_steps": "--steps"}
@@ -82,10 +83,12 @@ def backend_from(args: argparse.Namespace):
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from gpbppo.preferences import parse_preference
     from gpbppo.scale.sweep import sweep
 
     grid = parse_grid(args.grid)
-    base = parse_overrides(args.set, flags=SWEEP_FLAGS)
+    base = parse_overrides(args.set, flags=SWEEP_FLAGS | {"preset": "--preset"})
+    preferences = [parse_preference(p).tolist() for p in args.preference or []] or None
     backend = backend_from(args)
     summary = sweep(
         args.env_id,
@@ -98,12 +101,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         seeds_per_task=args.seeds_per_task,
         base=base,
         progress=not args.quiet,
+        preferences=preferences,
+        preset=args.preset,
     )
     for p in summary["points"]:
-        fraction = p["fraction_of_ceiling"]
+        if p.get("mean_fraction") is not None:  # the gathering grids: the paired optimum
+            quality = (
+                f" ({_with_spread(p, 'mean_fraction')} of the optimum of the same episodes on "
+                f"average, {_with_spread(p, 'min_fraction')} at the worst preference)"
+            )
+        else:
+            fraction = p["fraction_of_ceiling"]
+            quality = f" ({fraction:.1%} of the ceiling)" if fraction else ""
         print(
             f"{p['point']:<40} {p['seeds']} seeds: return {p['mean_return']:.3f} ± "
-            f"{p['std_return']:.3f}" + (f" ({fraction:.1%} of the ceiling)" if fraction else "")
+            f"{p['std_return']:.3f}" + quality
         )
     if summary["skipped"]:
         print(f"{len(summary['skipped'])} task(s) already done, skipped")
@@ -111,6 +123,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"FAILED {name}: {error}")
     print(f"results in {args.out}/sweep.csv and sweep.json")
     return 1 if summary["failed"] else 0
+
+
+def _with_spread(point: dict, column: str) -> str:
+    """``"96.1% ± 0.4%"``: a sweep point's mean over seeds of ``column`` and its std."""
+    std = point.get(f"{column}_std")
+    return f"{point[column]:.1%}" + (f" ± {std:.1%}" if std is not None else "")
 
 
 def add_parser(sub) -> None:
@@ -144,7 +162,20 @@ def add_parser(sub) -> None:
     )
     s.add_argument("--seeds", type=nonnegative_int, nargs="+", default=[0])
     s.add_argument("--seeds-per-task", type=positive_int, default=None)
-    s.add_argument("--episodes", type=positive_int, default=200, help="per selected preference")
+    s.add_argument(
+        "--preset",
+        default="thesis",
+        choices=preset_names(),
+        help="the config every point starts from (default: thesis)",
+    )
+    s.add_argument(
+        "--preference",
+        action="append",
+        metavar="W1,W2,...",
+        help="evaluate every run at this preference (repeatable; default: the selected "
+        "preferences of docs/spec.md §4.2)",
+    )
+    s.add_argument("--episodes", type=positive_int, default=200, help="per preference")
     s.add_argument("--out", required=True, help="sweep directory")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     add_backend_options(s)

@@ -22,7 +22,7 @@ from gpbppo.envs.registry import canonical_id, make
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.files import atomic_write_text
 from gpbppo.ppo.config import PPOConfig
-from gpbppo.preferences import SELECTED_PREFERENCES
+from gpbppo.preferences import SELECTED_PREFERENCES, format_preference
 from gpbppo.reference import ceiling
 from gpbppo.results_io import write_csv, write_json
 from gpbppo.scale.runner import Task, run_tasks
@@ -40,29 +40,55 @@ def point_name(values: dict) -> str:
 
 
 def train_and_evaluate(
-    config: dict, seeds: list[int], outs: list[str], episodes: int, eval_seed: int
+    config: dict,
+    seeds: list[int],
+    outs: list[str],
+    episodes: int,
+    eval_seed: int,
+    preferences: list[list[float]] | None = None,
 ) -> list[dict]:
-    """One task: train ``seeds`` of ``config`` in one program, evaluate each, write
-    ``eval.json`` in each run directory; returns the rows."""
+    """One task: train ``seeds`` of ``config`` in one program, evaluate each at
+    ``preferences`` (default: the selected ones of docs/spec.md §4.2), write ``eval.json`` in
+    each run directory; returns the rows.
+
+    On the gathering grids a row also pairs every episode with the exact optimum of its layout
+    (``evaluation.paired``): per preference the paired fraction of the optimum, its standard
+    error and the mean items of each objective collected; ``mean_fraction`` and
+    ``min_fraction`` over the preferences."""
+    from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
     from gpbppo.training import train_seeds
 
     cfg = PPOConfig.from_dict(config)
     policies = train_seeds(cfg, seeds, [Path(o) / "run" for o in outs], progress=False)
     k = policies[0].num_objectives
-    prefs = np.asarray(SELECTED_PREFERENCES[k], np.float32)
+    prefs = np.asarray(preferences or SELECTED_PREFERENCES[k], np.float32)
     rows = []
     for policy, seed, out in zip(policies, seeds, outs, strict=True):
-        results = evaluate(policy, prefs, episodes, jax.random.PRNGKey(eval_seed))
+        key = jax.random.PRNGKey(eval_seed)
+        results = evaluate(policy, prefs, episodes, key)
         means = results.returns.mean(1)
         bounds = [ceiling(cfg.env_id, w) for w in prefs]
         fractions = [m / b for m, b in zip(means, bounds, strict=True) if b]
         row = {
             "seed": seed,
             "episodes": episodes,
+            "preferences": prefs.tolist(),
             "mean_return": float(means.mean()),
             "fraction_of_ceiling": float(np.mean(fractions)) if fractions else None,
             "returns": [float(m) for m in means],
         }
+        optimum = evaluation_optimum(policy, results, key)
+        if optimum is not None:
+            paired = paired_summary(results, optimum)
+            of_optimum = [r["fraction_of_optimum"] for r in paired]
+            defined = [f for f in of_optimum if f is not None]
+            row.update(
+                fractions=of_optimum,
+                fraction_se=[r["fraction_of_optimum_se"] for r in paired],
+                items=[r["items_mean"] for r in paired],
+                mean_fraction=float(np.mean(defined)) if defined else None,
+                min_fraction=float(np.min(defined)) if defined else None,
+            )
         # written whole or not at all: the file is the task's done-marker
         atomic_write_text(Path(out, EVAL_FILE), json.dumps(row))
         rows.append(row)
@@ -80,12 +106,15 @@ def sweep(
     seeds_per_task: int | None = None,
     base: dict | None = None,
     progress: bool = True,
+    preferences: list[list[float]] | None = None,
+    preset: str = "thesis",
 ) -> dict:
     """Run the sweep into ``out`` on ``backend`` (``scale.runner.make_backend``).
 
     ``base`` overrides config defaults for every point (e.g. ``{"learning_rate": 1e-3}``);
-    ``seeds_per_task`` seeds share one task (default: all seeds of a point in one task).
-    Returns the summary written to ``sweep.json``.
+    ``seeds_per_task`` seeds share one task (default: all seeds of a point in one task);
+    ``preferences`` ``(P, K)`` where every run is evaluated (default: the selected ones);
+    ``preset`` the config every point starts from (``gpbppo.presets``). Returns the summary written to ``sweep.json``.
     """
     env_id = canonical_id(env_id).removesuffix("-v0")
     env, _ = make(env_id)
@@ -99,7 +128,9 @@ def sweep(
     tasks, layout = [], []
     for combo in combos:
         values = dict(zip(names, combo, strict=True))
-        config = PPOConfig(env_id=env_id, total_steps=steps).replace(**(base or {}), **values)
+        config = PPOConfig.from_preset(
+            preset, env_id=env_id, total_steps=steps, **{**(base or {}), **values}
+        )
         config.validate(env.num_objectives)
         point = point_name(values)
         for b in range(0, len(seeds), per_task):
@@ -116,6 +147,7 @@ def sweep(
                         "outs": outs,
                         "episodes": episodes,
                         "eval_seed": 0,
+                        "preferences": preferences,
                     },
                     tuple(Path(o) / EVAL_FILE for o in outs),
                 )
@@ -136,6 +168,7 @@ def sweep(
                 "seed": seed,
                 "mean_return": result["mean_return"],
                 "fraction_of_ceiling": result["fraction_of_ceiling"],
+                **_optimum_columns(result),
                 "run": str(Path(run) / "run"),
             }
         )
@@ -148,7 +181,9 @@ def sweep(
         "grid": grid,
         "seeds": seeds,
         "base": base or {},
+        "preset": preset,
         "episodes": episodes,
+        "preferences": preferences,
         "backend": backend.name,
         "tasks": [t.name for t in tasks],
         "skipped": report.skipped,
@@ -177,8 +212,25 @@ def _discard_unreadable(paths) -> None:
             Path(path).unlink()
 
 
+def _optimum_columns(result: dict) -> dict:
+    """A run's paired-optimum figures as flat columns (``sweep.csv``): ``mean_fraction``,
+    ``min_fraction``, and per preference ``fraction@[w]`` and ``items@[w]`` (the mean items of
+    each objective collected, ``"a/b"``). Empty off the gathering grids."""
+    if "fractions" not in result:
+        return {}
+    columns = {"mean_fraction": result["mean_fraction"], "min_fraction": result["min_fraction"]}
+    for w, fraction, items in zip(
+        result["preferences"], result["fractions"], result["items"], strict=True
+    ):
+        label = format_preference(w)
+        columns[f"fraction@{label}"] = fraction
+        columns[f"items@{label}"] = "/".join(f"{v:.2f}" for v in items)
+    return columns
+
+
 def _point_summary(rows: list[dict]) -> list[dict]:
-    """Mean and std over seeds of each point's mean return and fraction of the ceiling."""
+    """Mean and std over seeds of each point's mean return, fraction of the ceiling and, on
+    the gathering grids, of each paired-optimum column (``_optimum_columns``)."""
     points: dict[str, list[dict]] = {}
     for row in rows:
         points.setdefault(row["point"], []).append(row)
@@ -195,6 +247,20 @@ def _point_summary(rows: list[dict]) -> list[dict]:
                 "mean_return": float(returns.mean()),
                 "std_return": float(returns.std()),
                 "fraction_of_ceiling": float(np.mean(fractions)) if fractions else None,
+                **_spread(group),
             }
         )
     return summary
+
+
+def _spread(group: list[dict]) -> dict:
+    """``{column: mean, column_std: std}`` over the seeds of each numeric paired-optimum
+    column (``mean_fraction``, ``min_fraction``, ``fraction@[w]``) the rows share."""
+    columns = [c for c in group[0] if c in ("mean_fraction", "min_fraction") or "fraction@" in c]
+    out = {}
+    for column in columns:
+        values = [r.get(column) for r in group]
+        if all(isinstance(v, float) for v in values):
+            out[column] = float(np.mean(values))
+            out[f"{column}_std"] = float(np.std(values, ddof=1)) if len(values) > 1 else None
+    return out
