@@ -191,7 +191,8 @@ def test_sweep_cli_local(tmp_path, capsys):
     from gpbppo.evaluation.paired import evaluation_optimum, paired_fraction
     from gpbppo.policy import load_policy
 
-    run = next(r for r in csv.DictReader(open(tmp_path / "sweep.csv")))["run"]
+    with open(tmp_path / "sweep.csv") as handle:
+        run = next(csv.DictReader(handle))["run"]
     policy = load_policy(run)
     key = jax.random.PRNGKey(0)
     results = evaluate(policy, np.array([[1.0, 0.0], [0.5, 0.5]], np.float32), 4, key)
