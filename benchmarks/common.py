@@ -1,4 +1,5 @@
-"""Shared helpers of the benchmark scripts: timing, the machine line, the fp32 matmul peak.
+"""Shared helpers of the benchmark scripts: timing, the machine line, the fp32 and bf16 matmul
+peaks.
 
 Every script imports this module from its own folder (``benchmarks/`` is not a package).
 """
@@ -34,17 +35,33 @@ def machine() -> str:
     kind = getattr(device, "device_kind", device.platform)
     return (
         f"{platform.machine()}, {os.cpu_count()} CPU cores, jax {jax.__version__} "
-        f"{device.platform} ({kind}), python {platform.python_version()}"
+        f"{device.platform} ({kind}), python {platform.python_version()}; "
+        f"CPU bf16 matrix units: {cpu_features()}"
     )
 
 
-def matmul_peak(sizes: tuple[int, ...] = (1024, 2048, 3072), repeats: int = 5) -> float:
-    """Measured fp32 matmul rate in GFLOP/s: the best over square sizes of ``jnp.dot``."""
+PEAK_PRECISIONS = ("float32", "bf16")
+
+
+def matmul_peak(
+    sizes: tuple[int, ...] = (1024, 2048, 3072), repeats: int = 5, precision: str = "float32"
+) -> float:
+    """Measured matmul rate in GFLOP/s: the best over square sizes of ``jnp.dot``.
+
+    ``precision="bf16"``: bf16 operands with fp32 accumulation and result
+    (``preferred_element_type=float32``), the contraction of the bf16 network
+    (``gpbppo.mixed_precision``); on CPUs with AMX / AVX-512 BF16 it is the machine's limit.
+    """
+    if precision not in PEAK_PRECISIONS:
+        raise ValueError(
+            f"precision must be one of {', '.join(PEAK_PRECISIONS)}, got {precision!r}"
+        )
+    operand = jnp.float32 if precision == "float32" else jnp.bfloat16
+    dot = jax.jit(lambda a, b: jnp.dot(a, b, preferred_element_type=jnp.float32))
     best = 0.0
     for n in sizes:
-        a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
-        b = jax.random.normal(jax.random.PRNGKey(1), (n, n), jnp.float32)
-        dot = jax.jit(jnp.dot)
+        a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32).astype(operand)
+        b = jax.random.normal(jax.random.PRNGKey(1), (n, n), jnp.float32).astype(operand)
         dot(a, b).block_until_ready()
         seconds = best_time(lambda: dot(a, b).block_until_ready(), repeats)  # noqa: B023
         best = max(best, 2 * n**3 / seconds / 1e9)
@@ -62,6 +79,33 @@ def print_peak() -> float:
     peak = matmul_peak()
     print(f"fp32 matmul peak (jnp.dot, square 1024-3072): {peak:,.0f} GFLOP/s")
     return peak
+
+
+def print_peaks() -> dict[str, float]:
+    """Measure and print the fp32 and the bf16-operand / fp32-accumulate matmul peaks;
+    returns ``{"float32": GFLOP/s, "bf16": GFLOP/s}``."""
+    peaks = {precision: matmul_peak(precision=precision) for precision in PEAK_PRECISIONS}
+    print(
+        f"matmul peaks (jnp.dot, square 1024-3072): fp32 {peaks['float32']:,.0f} GFLOP/s; "
+        f"bf16 operands, fp32 accumulation {peaks['bf16']:,.0f} GFLOP/s "
+        f"({peaks['bf16'] / peaks['float32']:.2f}x)"
+    )
+    return peaks
+
+
+def cpu_features() -> str:
+    """The CPU's bf16 matrix features (``amx_bf16``, ``amx_tile``, ``avx512_bf16``) as listed
+    in /proc/cpuinfo, or ``"none"``: whether the bf16 peak can exceed the fp32 one at all."""
+    try:
+        flags = next(
+            line.split(":", 1)[1].split()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("flags")
+        )
+    except (OSError, StopIteration):
+        return "unknown (no /proc/cpuinfo)"
+    found = [f for f in ("amx_bf16", "amx_tile", "avx512_bf16") if f in flags]
+    return ", ".join(found) or "none"
 
 
 def torch_peer(skip: bool):

@@ -42,13 +42,18 @@ LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
             "gpbppo.compilation_cache",
             "gpbppo.struct",
             "gpbppo.files",
+            "gpbppo.bounded_io",  # bounded readers of untrusted .npz and JSON files
             "gpbppo.results_io",
             "gpbppo.reference",
         ),
     ),
     (1, "environments", ("gpbppo.envs",)),
     (2, "preferences", ("gpbppo.preferences",)),
-    (3, "networks and the PPO trainer", ("gpbppo.networks", "gpbppo.ppo")),
+    (
+        3,
+        "networks (their mixed-precision ops, their action distributions) and the PPO trainer",
+        ("gpbppo.mixed_precision", "gpbppo.distributions", "gpbppo.networks", "gpbppo.ppo"),
+    ),
     (
         4,
         "checkpoints, trained policies, the training loop",

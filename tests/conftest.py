@@ -1,4 +1,6 @@
 import os
+import site
+import tempfile
 
 # no persistent compilation cache in the tests (nothing written to the home directory; every
 # process, subprocesses and Ray workers included, compiles as before): tests/test_startup.py
@@ -47,6 +49,44 @@ def scene(text: str, num_objectives: int = 2, max_steps: int = 25, items_per_obj
         time=jnp.zeros((), jnp.int32),
     )
     return env, params, state
+
+
+@pytest.fixture(autouse=True, scope="session")
+def isolated_home_and_temp(tmp_path_factory):
+    """Every test, and every process it starts (the CLI in a subprocess, Ray workers), writes
+    under pytest's temporary folder, never in the home directory or the system temp folder:
+    HOME and the XDG folders (caches, Ray's auth token under ~/.ray, matplotlib's config),
+    Ray's temp dir (RAY_TMPDIR, ``ray.init``'s default ``/tmp/ray``), W&B's folders and TMPDIR
+    point into it. Ray's sockets need short paths, so its folder sits at the base of pytest's."""
+    base = tmp_path_factory.getbasetemp()
+    home = base / "home"
+    folders = {
+        "HOME": home,
+        "XDG_CACHE_HOME": home / ".cache",
+        "XDG_CONFIG_HOME": home / ".config",
+        "XDG_DATA_HOME": home / ".local" / "share",
+        "MPLCONFIGDIR": home / ".config" / "matplotlib",
+        "RAY_TMPDIR": base / "ray",
+        "WANDB_DIR": base / "wandb",
+        "WANDB_CACHE_DIR": base / "wandb" / "cache",
+        "WANDB_CONFIG_DIR": base / "wandb" / "config",
+        "WANDB_DATA_DIR": base / "wandb" / "data",
+        "TMPDIR": base / "tmp",
+    }
+    patch = pytest.MonkeyPatch()
+    # installed browsers (playwright) and packages stay where the real home has them
+    patch.setenv(
+        "PLAYWRIGHT_BROWSERS_PATH",
+        os.environ.get("PLAYWRIGHT_BROWSERS_PATH", os.path.expanduser("~/.cache/ms-playwright")),
+    )
+    patch.setenv("PYTHONUSERBASE", os.environ.get("PYTHONUSERBASE", site.getuserbase()))
+    for name, folder in folders.items():
+        folder.mkdir(parents=True, exist_ok=True)
+        patch.setenv(name, str(folder))
+    tempfile.tempdir = None  # tempfile reads TMPDIR again
+    yield folders
+    patch.undo()
+    tempfile.tempdir = None
 
 
 @pytest.fixture

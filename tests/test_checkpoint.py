@@ -1,6 +1,7 @@
 """Checkpoints: round trip of the full runner state, policy reload, and refusal of bad files."""
 
 import json
+import warnings
 import zipfile
 
 import jax
@@ -154,10 +155,13 @@ def test_a_corrupt_newest_checkpoint_falls_back_to_the_previous_with_a_warning(r
     )
     with pytest.warns(UserWarning, match="does not match this model"):
         assert load_policy(copy).meta["file"] == str(older)
-    # with no good checkpoint left, the newest one's error is raised
+    # with no good checkpoint left, the newest one's error is raised, on one line: no warning
+    # announces a fallback that does not happen
     older.write_bytes(b"")
-    with pytest.warns(UserWarning), pytest.raises(CheckpointError, match="does not match"):
-        load_policy(copy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(CheckpointError, match="does not match.*none of the 1 older"):
+            load_policy(copy)
 
 
 def test_run_json_records_the_step_reached(run_dir):

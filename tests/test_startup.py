@@ -202,3 +202,41 @@ print(json.dumps(events))
         {k: v for k, v in json.loads(line).items() if k != "charts/SPS"} for line in a + b
     ]  # the same numbers from the loaded programs
     assert strip[: len(a)] == strip[len(a) :]
+
+
+# --- start-up work ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "preference",
+    # the sampled case runs the Dirichlet sampler op by op: slow (~90 s on the loaded machine)
+    [
+        pytest.param(None, marks=pytest.mark.slow, id="GPB PPO"),
+        pytest.param((0.25, 0.75), id="standard PPO"),
+    ],
+)
+def test_ppo_init_is_one_program_with_the_values_op_by_op_gives(preference):
+    """``PPO.init`` compiled (one program to load from the cache) makes the runner state its
+    body run op by op (as ``init`` ran before) makes, bit for bit, for sampled and for fixed
+    preferences; one program whatever the key and the fixed preference."""
+    import jax
+    import numpy as np
+
+    from gpbppo.ppo import PPOConfig
+    from gpbppo.ppo.train import PPO
+
+    fixed = {} if preference is None else {"preference": (1.0, 0.0)}
+    config = PPOConfig(env_id="gather-2obj", num_envs=4, conv_features=(8,), **fixed)
+    ppo = PPO.create(config.replace(trunk_features=16, head_features=16))
+    key = jax.random.PRNGKey(7)
+    compiled = ppo.init(key, preference)
+    rows = None if preference is None else ppo.initial_preferences(None, preference)
+    op_by_op = ppo._fresh_runner(key, rows)  # not jitted: each op its own program
+    leaves = jax.tree_util.tree_leaves_with_path(compiled)
+    assert len(leaves) == len(jax.tree.leaves(op_by_op))
+    for (path, a), b in zip(leaves, jax.tree.leaves(op_by_op), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=str(path))
+    if preference is not None:  # the override, not the config's (1, 0)
+        np.testing.assert_array_equal(compiled.preference, np.tile(preference, (4, 1)))
+    ppo.init(jax.random.PRNGKey(8), preference)
+    assert ppo._init._cache_size() == 1

@@ -8,8 +8,11 @@ redraws after every 4 finished episodes), a vector critic trained on per-objecti
 and the scalarised advantage ``w . A_vec``. Environments are ``NumpyGathering`` (NumPy).
 
 Usage:
-    python benchmarks/peers/torch_ppo.py --throughput [--env gather-2obj gather-3obj]
-    python benchmarks/peers/torch_ppo.py --check-learning
+    python benchmarks/peers/torch_ppo.py --throughput [--env gather-2obj gather-3obj] [--autocast]
+    python benchmarks/peers/torch_ppo.py --check-learning [--autocast]
+    (``--autocast``: the network's forward passes under ``torch.autocast("cpu",
+    dtype=torch.bfloat16)``, PyTorch's own mixed precision: bf16 convolutions and matmuls,
+    parameters, optimiser, losses and GAE in fp32 -- the peer of ``precision="bf16"``.)
     (``--threads N`` sets ``torch.set_num_threads``; by default torch's own choice is kept.
     On a 2-core machine shared with another busy process, torch's default of 2 OpenMP threads
     was measured ~20x slower than 1 thread; ``OMP_WAIT_POLICY=PASSIVE`` removes most of that.)
@@ -18,6 +21,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from collections import deque
@@ -90,12 +94,14 @@ class Agent(nn.Module):
         return torch.cat([self.trunk(x), w], dim=-1)
 
     def forward(self, obs: torch.Tensor, w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(logits (B, A), values (B, K))``."""
+        """``(logits (B, A), values (B, K))``, float32 (under autocast the layers return
+        bf16: the distribution, losses and GAE stay fp32, as in the JAX bf16 network; a no-op
+        otherwise)."""
         x = self.features(obs, w)
-        return self.actor(x), self.critic(x)
+        return self.actor(x).float(), self.critic(x).float()
 
     def get_value(self, obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        return self.critic(self.features(obs, w))
+        return self.critic(self.features(obs, w)).float()
 
     def get_action_and_value(self, obs, w, action=None):
         logits, values = self(obs, w)
@@ -136,10 +142,13 @@ def load_flax_params(agent: Agent, params: dict) -> Agent:
 
 # ----------------------------------------------------------------------------- trainer
 class Trainer:
-    """One PPO run: the environments, the agent, the optimiser and the rollout storage."""
+    """One PPO run: the environments, the agent, the optimiser and the rollout storage.
+    ``autocast``: every forward pass under ``torch.autocast("cpu", dtype=torch.bfloat16)``
+    (backward passes follow autocast's casts; parameters and Adam stay fp32)."""
 
-    def __init__(self, config: Config, seed: int = 0):
+    def __init__(self, config: Config, seed: int = 0, autocast: bool = False):
         self.config = c = config
+        self.autocast = autocast
         self.rng = np.random.default_rng(seed)
         torch.manual_seed(seed)
         self.envs = NumpyGathering(c.env_id, c.num_envs, seed)
@@ -167,6 +176,12 @@ class Trainer:
         self.episode_return = np.zeros(n, np.float32)
         self.recent_returns: deque[float] = deque(maxlen=200)  # finished episodes' returns
 
+    def precision(self) -> contextlib.AbstractContextManager:
+        """The forward passes' precision: bf16 autocast, or float32 (no context)."""
+        if self.autocast:
+            return torch.autocast("cpu", dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
     def sample_preferences(self, n: int) -> np.ndarray:
         return self.rng.dirichlet(np.ones(self.k), n).astype(np.float32)
 
@@ -182,7 +197,7 @@ class Trainer:
         for step in range(c.num_steps):
             self.obs[step] = self.next_obs
             self.prefs[step] = self.next_pref
-            with torch.no_grad():
+            with torch.no_grad(), self.precision():
                 action, logprob, _, value = self.agent.get_action_and_value(
                     self.next_obs, self.next_pref
                 )
@@ -196,7 +211,7 @@ class Trainer:
             self.dones[step] = torch.from_numpy(done.astype(np.float32))
             if done.any():  # truncation bootstraps from the obs actually reached
                 idx = torch.from_numpy(np.flatnonzero(done))
-                with torch.no_grad():
+                with torch.no_grad(), self.precision():
                     final_value = self.agent.get_value(
                         torch.from_numpy(final_obs)[idx], self.next_pref[idx]
                     )
@@ -220,7 +235,8 @@ class Trainer:
         """Per-objective GAE ``(T, N, K)`` and value targets (vector rewards and values)."""
         c = self.config
         with torch.no_grad():
-            next_value = self.agent.get_value(self.next_obs, self.next_pref)
+            with self.precision():
+                next_value = self.agent.get_value(self.next_obs, self.next_pref)
             advantages = torch.zeros_like(self.rewards)
             lastgaelam = torch.zeros_like(next_value)
             for t in reversed(range(c.num_steps)):
@@ -249,9 +265,10 @@ class Trainer:
             b_inds = torch.randperm(c.batch_size)
             for start in range(0, c.batch_size, c.minibatch_size):
                 mb = b_inds[start : start + c.minibatch_size]
-                _, newlogprob, entropy, newvalue = self.agent.get_action_and_value(
-                    b_obs[mb], b_prefs[mb], b_actions[mb]
-                )
+                with self.precision():
+                    _, newlogprob, entropy, newvalue = self.agent.get_action_and_value(
+                        b_obs[mb], b_prefs[mb], b_actions[mb]
+                    )
                 logratio = newlogprob - b_logprobs[mb]
                 ratio = logratio.exp()
                 with torch.no_grad():
@@ -301,14 +318,16 @@ def train(
     learning_rate: float = 3e-4,
     seed: int = 0,
     log_every: int = 0,
+    autocast: bool = False,
     **overrides,
 ) -> Agent:
-    """Train GPB PPO for ``total_steps`` env steps; ``overrides`` replace ``Config`` fields."""
+    """Train GPB PPO for ``total_steps`` env steps; ``overrides`` replace ``Config`` fields;
+    ``autocast``: forward passes in bf16 autocast (``Trainer``)."""
     config = replace(
         Config(), env_id=env_id, total_steps=int(total_steps), learning_rate=learning_rate
     )
     config = replace(config, **overrides)
-    trainer = Trainer(config, seed)
+    trainer = Trainer(config, seed, autocast)
     start = time.perf_counter()
     for update in range(1, config.num_updates + 1):
         metrics = trainer.update()
@@ -325,10 +344,13 @@ def train(
     return trainer.agent
 
 
-def train_throughput(env_id: str, updates: int = 40, repeats: int = 3, seed: int = 0) -> float:
+def train_throughput(
+    env_id: str, updates: int = 40, repeats: int = 3, seed: int = 0, autocast: bool = False
+) -> float:
     """Training steps/s at the default config: best of ``repeats`` timed calls of ``updates``
-    updates after one warm-up call (as ``benchmarks/train_throughput.py`` does for JAX)."""
-    trainer = Trainer(Config(env_id=env_id), seed)
+    updates after one warm-up call (as ``benchmarks/train_throughput.py`` does for JAX);
+    ``autocast``: in bf16 autocast (``Trainer``)."""
+    trainer = Trainer(Config(env_id=env_id), seed, autocast)
     trainer.run(updates)  # warm-up
     best = 0.0
     for _ in range(repeats):
@@ -380,10 +402,12 @@ def random_returns(env_id: str, preferences: np.ndarray, episodes: int, seed: in
 CHECK_PREFERENCES = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]], np.float32)
 
 
-def check_learning() -> int:
+def check_learning(autocast: bool = False) -> int:
     """The JAX library's CI learning check, on this peer: 0 if it passes."""
     start = time.perf_counter()
-    agent = train("gather-2obj", 300_000, learning_rate=1e-3, seed=0, log_every=100)
+    agent = train(
+        "gather-2obj", 300_000, learning_rate=1e-3, seed=0, log_every=100, autocast=autocast
+    )
     train_s = time.perf_counter() - start
     trained = evaluate(agent, "gather-2obj", CHECK_PREFERENCES, 300, seed=1).mean(1)
     random = random_returns("gather-2obj", CHECK_PREFERENCES, 300, seed=1).mean(1)
@@ -404,6 +428,11 @@ def main() -> int:
     parser.add_argument(
         "--threads", type=int, default=None, help="torch.set_num_threads (default: torch's own)"
     )
+    parser.add_argument(
+        "--autocast",
+        action="store_true",
+        help='forward passes under torch.autocast("cpu", dtype=torch.bfloat16)',
+    )
     args = parser.parse_args()
     if not (args.throughput or args.check_learning):
         parser.error("pass --throughput and/or --check-learning")
@@ -411,15 +440,16 @@ def main() -> int:
         torch.set_num_threads(args.threads)
     status = 0
     if args.throughput:
-        print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+        mode = "bf16 autocast" if args.autocast else "fp32"
+        print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {mode}")
         for env_id in args.env:
-            sps = train_throughput(env_id, args.updates)
+            sps = train_throughput(env_id, args.updates, autocast=args.autocast)
             print(
                 f"{env_id}: {sps:,.0f} training steps/s "
                 f"(best of 3 x {args.updates} updates after one warm-up call)"
             )
     if args.check_learning:
-        status = check_learning()
+        status = check_learning(args.autocast)
     return status
 
 

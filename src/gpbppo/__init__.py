@@ -2,9 +2,10 @@
 
 The public names below are loaded on first use (PEP 562), so ``import gpbppo`` (and
 ``import gpbppo.envs``) stays light: the environments without flax, optax or the trainer.
-Importing the package registers the gathering variants with Gymnasium when it is installed
-(``gymnasium.make("gpbppo/gather-2obj-v0")``) and imports no JAX, so ``gpbppo --help`` answers
-at once.
+Importing the package registers the gathering presets with Gymnasium when it is installed
+(``gymnasium.make("gpbppo/gather-2obj-v0")``; ``gymnasium.register_envs(gpbppo)`` names the
+import for linters, and ``gymnasium.make("gpbppo:gpbppo/gather-2obj-v0")`` imports it) and
+imports no JAX, so ``gpbppo --help`` answers at once.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from gpbppo._version import __version__
 _EXPORTS = {
     "Demonstrations": "gpbppo.alignment.demos",
     "Expert": "gpbppo.alignment.align",
+    "GatheringSpec": "gpbppo.envs.gathering.layouts",
     "Policy": "gpbppo.policy",
     "PreferenceEstimate": "gpbppo.alignment.infer",
     "align": "gpbppo.alignment.align",
@@ -27,6 +29,7 @@ _EXPORTS = {
     "make": "gpbppo.envs.registry",
     "make_expert": "gpbppo.alignment.align",
     "record_demonstrations": "gpbppo.alignment.demos",
+    "register": "gpbppo.envs.registry",
     "registered_ids": "gpbppo.envs.registry",
     "save_demonstrations": "gpbppo.alignment.demos",
 }

@@ -9,12 +9,17 @@ Shapes: ``obs (..., H, W, C)`` (or ``(..., D)`` for the MLP), ``preference (...,
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 from typing import TYPE_CHECKING
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from gpbppo import mixed_precision
+from gpbppo.distributions import Categorical, Distribution, GaussianHead
+from gpbppo.mixed_precision import FLOAT32, check_precision
 
 if TYPE_CHECKING:  # annotations only: the config's package imports this module
     from gpbppo.ppo.config import PPOConfig
@@ -115,17 +120,31 @@ class Conv3x3(nn.Module):
     """A 3x3, stride-1, zero-padded convolution with bias (``conv3x3``); kernel ``(3, 3, C, F)``.
 
     The orthogonal initialiser treats the kernel as ``(9 C, F)``, as for a dense layer over the
-    flattened 3x3 neighbourhood.
+    flattened 3x3 neighbourhood. ``precision="bf16"`` convolves with bf16 operands and fp32
+    accumulation (``mixed_precision.conv3x3``); the parameters are the same either way.
     """
 
     features: int
     kernel_init: nn.initializers.Initializer = nn.initializers.orthogonal(np.sqrt(2))
+    precision: str = FLOAT32
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         kernel = self.param("kernel", self.kernel_init, (3, 3, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
-        return conv3x3(x, kernel) + bias
+        conv = conv3x3 if check_precision(self.precision) == FLOAT32 else mixed_precision.conv3x3
+        return conv(x, kernel) + bias
+
+
+def dense(
+    features: int, kernel_init: nn.initializers.Initializer, precision: str = FLOAT32
+) -> nn.Dense:
+    """A ``flax.linen.Dense`` layer (created inside a compact ``__call__``, so it keeps flax's
+    automatic name ``Dense_<i>``) whose matmul is bf16-operand / fp32-accumulate when
+    ``precision="bf16"`` (``mixed_precision.dot_general``); float32 is flax's own Dense."""
+    if check_precision(precision) == FLOAT32:
+        return nn.Dense(features, kernel_init=kernel_init)
+    return nn.Dense(features, kernel_init=kernel_init, dot_general=mixed_precision.dot_general)
 
 
 class ActorCritic(nn.Module):
@@ -137,6 +156,16 @@ class ActorCritic(nn.Module):
         conv_features: channels of each 3x3 conv layer of the trunk.
         trunk_features: width of the dense layer after the trunk.
         head_features: hidden width of the actor and critic heads (2 dense layers each).
+        precision: ``"float32"`` or ``"bf16"``: the convolutions after the first and every
+            dense layer multiply bf16 operands with fp32 accumulation (``mixed_precision``);
+            parameters, activations and outputs stay float32, the parameter tree is the same.
+        preference_input: how ``w`` enters besides the heads' concatenation
+            (``PREFERENCE_INPUTS``): "planes", the thesis' ``K`` constant planes; "weighted",
+            those plus one plane holding each cell's item value ``sum_k w_k items_k`` (needs
+            ``item_channels``); "film", those plus FiLM (Perez et al., 2018) of every conv and
+            the dense trunk: features scaled by ``1 + gamma(w)`` and shifted by ``beta(w)``.
+        item_channels: ``(first, stop)`` of the observation's item planes, one per objective
+            (the gathering grids': ``GatheringEnv.item_channels``); for "weighted".
     """
 
     num_actions: int
@@ -144,38 +173,97 @@ class ActorCritic(nn.Module):
     conv_features: Sequence[int] = (32, 32)
     trunk_features: int = 128
     head_features: int = 128
+    precision: str = FLOAT32
+    preference_input: str = "planes"
+    item_channels: tuple[int, int] | None = None
 
     @nn.compact
     def __call__(self, obs: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
         batch_shape = obs.shape[:-3]
-        x = augment(obs, preference).reshape(
-            -1, *obs.shape[-3:-1], obs.shape[-1] + preference.shape[-1]
-        )
+        x = augment(obs, preference)
+        if check_preference_input(self.preference_input) == WEIGHTED:
+            x = jnp.concatenate([x, item_values(obs, preference, self.item_channels)], -1)
+        x = x.reshape(-1, *x.shape[-3:])
         w = preference.reshape(-1, preference.shape[-1])
-        for features in self.conv_features:
-            x = nn.relu(Conv3x3(features)(x))
+        film = self.preference_input == FILM
+        for i, features in enumerate(self.conv_features):
+            # the first conv stays float32: it contracts only 9 (C + K) = 54-72 inputs per
+            # output, too few for bf16 to pay for the casts (measured no faster)
+            x = Conv3x3(features, precision=FLOAT32 if i == 0 else self.precision)(x)
+            x = nn.relu(modulate(x, w, f"film_conv_{i}") if film else x)
         x = x.reshape(x.shape[0], -1)
         ortho = nn.initializers.orthogonal
-        x = nn.relu(nn.Dense(self.trunk_features, kernel_init=ortho(np.sqrt(2)))(x))
-        logits, values = heads(x, w, self.num_actions, self.num_objectives, self.head_features)
+        x = dense(self.trunk_features, ortho(np.sqrt(2)), self.precision)(x)
+        x = nn.relu(modulate(x, w, "film_trunk") if film else x)
+        logits, values = heads(
+            x, w, self.num_actions, self.num_objectives, self.head_features, self.precision
+        )
         return (
             logits.reshape(*batch_shape, self.num_actions),
             values.reshape(*batch_shape, self.num_objectives),
         )
 
 
+PLANES, WEIGHTED, FILM = "planes", "weighted", "film"
+PREFERENCE_INPUTS = (PLANES, WEIGHTED, FILM)
+
+
+def check_preference_input(value: str, name: str = "preference_input") -> str:
+    """``value`` if it is one of ``PREFERENCE_INPUTS``, else ``ValueError`` listing them."""
+    if value not in PREFERENCE_INPUTS:
+        raise ValueError(f"{name} must be one of {', '.join(PREFERENCE_INPUTS)}, got {value!r}")
+    return value
+
+
+def item_values(
+    obs: jax.Array, preference: jax.Array, item_channels: tuple[int, int] | None
+) -> jax.Array:
+    """One plane ``(..., H, W, 1)``: the scalarised value ``sum_k w_k items_k`` of the item in
+    each cell, from the item planes ``obs[..., first:stop]`` (one per objective).
+
+    Why: at preference ``w`` the scalarised task depends on the items only through these
+    values (collecting an item of objective ``k`` yields ``e_k``, worth ``w_k``), so the plane
+    shows the policy directly what each cell is worth, which the constant planes leave the
+    convolutions to compute by multiplying two inputs (something ReLU layers do poorly)."""
+    if item_channels is None:
+        raise ValueError('preference_input "weighted" needs the observation\'s item planes')
+    first, stop = item_channels
+    items = obs[..., first:stop]
+    weights = preference[..., None, None, :].astype(items.dtype)
+    return (items * weights).sum(-1, keepdims=True)
+
+
+def modulate(x: jax.Array, w: jax.Array, name: str) -> jax.Array:
+    """FiLM, called inside a compact ``__call__``: ``x * (1 + gamma) + beta`` with ``(gamma,
+    beta) = Dense(2F)(w)`` per example; ``x (B, ..., F)``, ``w (B, K)``.
+
+    The layer starts at zero (the identity: the network begins as the thesis' one) and is
+    named, so that the other layers keep their automatic names (``layer_names``)."""
+    features = x.shape[-1]
+    film = nn.Dense(2 * features, kernel_init=nn.initializers.zeros_init(), name=name)(w)
+    film = film.reshape(w.shape[0], *([1] * (x.ndim - 2)), 2 * features)
+    gamma, beta = film[..., :features], film[..., features:]
+    return x * (1.0 + gamma) + beta
+
+
 def heads(
-    x: jax.Array, w: jax.Array, num_actions: int, num_objectives: int, features: int
+    x: jax.Array,
+    w: jax.Array,
+    num_actions: int,
+    num_objectives: int,
+    features: int,
+    precision: str = FLOAT32,
 ) -> tuple[jax.Array, jax.Array]:
     """The actor and vector-critic heads both networks share, called inside a module's
     compact ``__call__``: the trunk's features ``x (B, F)`` with the raw preference ``w (B, K)``
-    concatenated again, then two dense layers each -> ``logits (B, A)``, ``values (B, K)``."""
+    concatenated again, then two dense layers each -> ``logits (B, A)``, ``values (B, K)``.
+    ``precision``: the dense layers' (``dense``)."""
     ortho = nn.initializers.orthogonal
     x = jnp.concatenate([x, w], axis=-1)
-    a = nn.relu(nn.Dense(features, kernel_init=ortho(np.sqrt(2)))(x))
-    logits = nn.Dense(num_actions, kernel_init=ortho(0.01))(a)
-    v = nn.relu(nn.Dense(features, kernel_init=ortho(np.sqrt(2)))(x))
-    values = nn.Dense(num_objectives, kernel_init=ortho(1.0))(v)
+    a = nn.relu(dense(features, ortho(np.sqrt(2)), precision)(x))
+    logits = dense(num_actions, ortho(0.01), precision)(a)
+    v = nn.relu(dense(features, ortho(np.sqrt(2)), precision)(x))
+    values = dense(num_objectives, ortho(1.0), precision)(v)
     return logits, values
 
 
@@ -184,11 +272,22 @@ class MLPActorCritic(nn.Module):
     spaces): the observation, scaled to ``[-1, 1]`` by its space's bounds, concatenated with
     the preference, through a dense trunk, then the shared ``heads``.
 
-    Shapes: ``obs (..., D)``, ``preference (..., K)`` -> ``logits (..., A)``, ``values (..., K)``.
+    Shapes: ``obs (..., D)``, ``preference (..., K)`` -> ``logits (..., A)``, ``values (..., K)``;
+    with a ``gaussian`` head (continuous actions of dimension ``A = num_actions``) the first
+    output is ``(mean (..., A), log_std (..., A))`` instead of the logits
+    (``action_distribution`` turns either into its distribution).
 
     Attributes:
         observation_low, observation_high: ``(D,)`` bounds of the observation space.
         mlp_features: widths of the dense trunk's layers.
+        precision: ``"float32"`` or ``"bf16"`` (every dense layer's matmul, as ``ActorCritic``).
+        gaussian: ``None`` for discrete actions, else how the actor's output layer (the same
+            layer, ``2 A`` wide with a state-dependent std) parameterises a Gaussian; a
+            state-independent log-std is the parameter ``log_std (A,)``.
+        normalize_observations: standardise the observation by running statistics, the
+            variables ``OBS_STATS/{mean, var, count}`` (not trained: the trainer updates them,
+            ``update_observation_stats``) and clip it to ``[-OBS_CLIP, OBS_CLIP]``, instead of
+            scaling it by the space's bounds.
     """
 
     num_actions: int
@@ -197,23 +296,91 @@ class MLPActorCritic(nn.Module):
     observation_high: tuple[float, ...]
     mlp_features: Sequence[int] = (128, 128)
     head_features: int = 128
+    precision: str = FLOAT32
+    gaussian: GaussianHead | None = None
+    normalize_observations: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
         batch_shape = obs.shape[:-1]
-        low = jnp.asarray(self.observation_low, jnp.float32)
-        span = jnp.maximum(jnp.asarray(self.observation_high, jnp.float32) - low, 1e-6)
-        x = 2.0 * (obs.astype(jnp.float32) - low) / span - 1.0
+        if self.normalize_observations:
+            x = self._standardise(obs.astype(jnp.float32))
+        else:
+            low = jnp.asarray(self.observation_low, jnp.float32)
+            span = jnp.maximum(jnp.asarray(self.observation_high, jnp.float32) - low, 1e-6)
+            x = 2.0 * (obs.astype(jnp.float32) - low) / span - 1.0
         x = x.reshape(-1, obs.shape[-1])
         w = preference.reshape(-1, preference.shape[-1])
         x = jnp.concatenate([x, w], axis=-1)  # the preference-augmented observation
         for features in self.mlp_features:
-            x = nn.relu(nn.Dense(features, kernel_init=nn.initializers.orthogonal(np.sqrt(2)))(x))
-        logits, values = heads(x, w, self.num_actions, self.num_objectives, self.head_features)
-        return (
-            logits.reshape(*batch_shape, self.num_actions),
-            values.reshape(*batch_shape, self.num_objectives),
+            kernel_init = nn.initializers.orthogonal(np.sqrt(2))
+            x = nn.relu(dense(features, kernel_init, self.precision)(x))
+        state_dependent = self.gaussian is not None and self.gaussian.state_dependent_std
+        outputs = self.num_actions * (2 if state_dependent else 1)
+        logits, values = heads(
+            x, w, outputs, self.num_objectives, self.head_features, self.precision
         )
+        values = values.reshape(*batch_shape, self.num_objectives)
+        if self.gaussian is None:
+            return logits.reshape(*batch_shape, self.num_actions), values
+        mean = logits[:, : self.num_actions]
+        if state_dependent:
+            log_std = jnp.clip(
+                logits[:, self.num_actions :] + self.gaussian.log_std_init,
+                *GaussianHead.LOG_STD_BOUNDS,
+            )
+        else:
+            init = nn.initializers.constant(self.gaussian.log_std_init)
+            log_std = jnp.broadcast_to(self.param("log_std", init, (self.num_actions,)), mean.shape)
+        shape = (*batch_shape, self.num_actions)
+        return (mean.reshape(shape), log_std.reshape(shape)), values
+
+    def _standardise(self, obs: jax.Array) -> jax.Array:
+        """``obs (..., D)`` standardised by the ``OBS_STATS`` variables (constants to the
+        gradient) and clipped to ``[-OBS_CLIP, OBS_CLIP]``."""
+        size = (obs.shape[-1],)
+        mean = self.variable(OBS_STATS, "mean", lambda: jnp.zeros(size, jnp.float32)).value
+        var = self.variable(OBS_STATS, "var", lambda: jnp.ones(size, jnp.float32)).value
+        # the count only matters to update_observation_stats; 1e-4 as Gymnasium's wrapper
+        self.variable(OBS_STATS, "count", lambda: jnp.asarray(1e-4, jnp.float32))
+        mean, var = jax.lax.stop_gradient(mean), jax.lax.stop_gradient(var)
+        return jnp.clip((obs - mean) / jnp.sqrt(var + 1e-8), -OBS_CLIP, OBS_CLIP)
+
+
+# the variable collection of the observation statistics (``MLPActorCritic``), and the clip of
+# a standardised observation (CleanRL's ppo_continuous_action, after Gymnasium's wrapper)
+OBS_STATS = "obs_stats"
+OBS_CLIP = 10.0
+
+
+def update_observation_stats(variables: dict, obs: jax.Array) -> dict:
+    """``variables`` with the running mean and variance of ``OBS_STATS`` updated by the batch
+    ``obs (..., D)`` (Chan et al.'s parallel update, as Gymnasium's ``RunningMeanStd``); as
+    they are for a network that does not normalise its observations."""
+    if OBS_STATS not in variables:
+        return variables
+    stats = variables[OBS_STATS]
+    batch = obs.reshape(-1, obs.shape[-1]).astype(jnp.float32)
+    count = batch.shape[0]
+    delta = batch.mean(0) - stats["mean"]
+    total = stats["count"] + count
+    m2 = (
+        stats["var"] * stats["count"]
+        + batch.var(0) * count
+        + delta**2 * stats["count"] * count / total
+    )
+    updated = {"mean": stats["mean"] + delta * count / total, "var": m2 / total, "count": total}
+    return {**variables, OBS_STATS: updated}
+
+
+def action_distribution(network: nn.Module, dist_params) -> Distribution:
+    """The action distribution of a network's first output ``dist_params``: ``Categorical``
+    of the logits ``(..., A)``, or for a ``gaussian`` head the ``DiagGaussian`` of ``(mean,
+    log_std)``."""
+    head = getattr(network, "gaussian", None)
+    if head is None:
+        return Categorical(dist_params)
+    return head.distribution(*dist_params)
 
 
 HEAD_ROLES = ("actor_hidden", "actor_output", "critic_hidden", "critic_output")
@@ -239,17 +406,39 @@ def layer_names(network: ActorCritic | MLPActorCritic) -> dict[str, str]:
 
 def init_params(network: nn.Module, key: jax.Array, obs_shape: tuple[int, ...]) -> dict:
     """Initialise parameters for one network (call once per seed, then stack: vmapping the
-    orthogonal initialiser was seen to hang under jit)."""
+    orthogonal initialiser was seen to hang under jit).
+
+    One compiled call (``_init``, cached per network and shape): run op by op, flax's
+    initialisation took ~5 s of ``PPO.init``. The parameters are the same values either way
+    (``tests/test_mixed_precision.py`` checks it)."""
     obs = jnp.zeros((1, *obs_shape), jnp.float32)
     w = jnp.full((1, network.num_objectives), 1.0 / network.num_objectives, jnp.float32)
-    return network.init(key, obs, w)
+    return _init(network, key, obs, w)
+
+
+@partial(jax.jit, static_argnames="network")
+def _init(network: nn.Module, key: jax.Array, obs: jax.Array, preference: jax.Array) -> dict:
+    return network.init(key, obs, preference)
 
 
 def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
     """The network ``config`` describes for ``env``: the CNN actor-critic for grid
     observations ``(H, W, C)``, the MLP one for vector observations ``(D,)`` (whose bounds
     ``env.observation_low/high`` scale the input). ``env`` is a JAX environment or a
-    ``HostEnvSpec``: anything with ``observation_shape``, ``num_actions``, ``num_objectives``."""
+    ``HostEnvSpec``: anything with ``observation_shape``, ``num_actions``, ``num_objectives``.
+
+    An environment with a non-empty ``action_shape`` ``(A,)`` has continuous actions (then
+    ``num_actions`` is ``A``): the MLP gets a Gaussian head from the config's
+    ``squash_actions``, ``log_std_init`` and ``state_dependent_std``. Continuous actions and
+    ``normalize_observations`` are for vector observations only."""
+    continuous = bool(tuple(getattr(env, "action_shape", ())))
+    gaussian = None
+    if continuous:
+        gaussian = GaussianHead(
+            squash=config.squash_actions,
+            log_std_init=float(config.log_std_init),
+            state_dependent_std=config.state_dependent_std,
+        )
     if len(env.observation_shape) == 1:
         return MLPActorCritic(
             num_actions=env.num_actions,
@@ -258,6 +447,14 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
             observation_high=tuple(float(v) for v in env.observation_high),
             mlp_features=tuple(config.mlp_features),
             head_features=config.head_features,
+            precision=config.precision,
+            gaussian=gaussian,
+            normalize_observations=config.normalize_observations,
+        )
+    if continuous or config.normalize_observations:
+        raise ValueError(
+            "continuous actions and normalize_observations need vector observations (the MLP "
+            f"network); this environment observes a grid {tuple(env.observation_shape)}"
         )
     return ActorCritic(
         num_actions=env.num_actions,
@@ -265,4 +462,7 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
         conv_features=tuple(config.conv_features),
         trunk_features=config.trunk_features,
         head_features=config.head_features,
+        precision=config.precision,
+        preference_input=config.preference_input,
+        item_channels=getattr(env, "item_channels", None),
     )

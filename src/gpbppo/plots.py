@@ -11,16 +11,23 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from gpbppo.files import atomic_write_bytes  # noqa: E402
 from gpbppo.preferences import format_preference  # noqa: E402
 from gpbppo.results_io import columns, read_csv, vector  # noqa: E402
 
 
 def _save(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` atomically (``files.atomic_write_bytes``): a report read
+    meanwhile, or a kill, never finds half a PNG."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        # the format from the suffix, as savefig(path) would choose it
+        atomic_write_bytes(
+            path, lambda handle: fig.savefig(handle, dpi=120, format=path.suffix[1:])
+        )
+    finally:
+        plt.close(fig)
     return path
 
 

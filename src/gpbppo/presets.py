@@ -33,6 +33,34 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     THESIS: Preset(THESIS, {}, "Table A.1 and the thesis' architecture, unchanged"),
+    "mujoco": Preset(
+        "mujoco",
+        {
+            "env_id": "mo-halfcheetah-v5",
+            "total_steps": 1_000_000,
+            "num_envs": 8,
+            "num_steps": 256,
+            "num_epochs": 10,
+            "num_minibatches": 32,
+            "learning_rate": 3e-4,
+            "gamma": 0.99,
+            "gae_lambda": 0.95,
+            "clip_eps": 0.2,
+            "ent_coef": 0.0,
+            "vf_coef": 0.5,
+            "max_grad_norm": 0.5,
+            "resample_every": 1,
+            "normalize_observations": True,
+            "normalize_rewards": True,
+            "mlp_features": (64, 64),
+            "head_features": 64,
+        },
+        "MuJoCo (continuous actions): CleanRL's ppo_continuous_action (1e6 steps, batch 2048, "
+        "10 epochs of 32 minibatches, lr 3e-4 annealed, gamma 0.99, lambda 0.95, clip 0.2, no "
+        "entropy bonus, state-independent log-std from 0, observations and rewards normalised, "
+        "64-wide layers); ours: 8 envs x 256 steps for its 1 x 2048, our ReLU trunk and heads "
+        "for its separate tanh MLPs, no value clipping, a fresh preference every episode",
+    ),
 }
 
 

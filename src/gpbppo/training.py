@@ -30,23 +30,28 @@ from tqdm.auto import tqdm
 
 from gpbppo import compilation_cache
 from gpbppo._version import __version__
+from gpbppo.bounded_io import read_json
 from gpbppo.checkpoint import (
     CHECKPOINT_DIR,
+    MAX_CHECKPOINT_BYTES,
     CheckpointError,
+    check_named,
     checkpoint_name,
     list_checkpoints,
     prune_checkpoints,
     read_latest_checkpoint,
+    require_finite,
     save_checkpoint,
     unflatten_named,
 )
 from gpbppo.files import atomic_write_bytes, atomic_write_text, clean_stale_temporaries, run_lock
-from gpbppo.policy import Policy, load_policy, policy_from_params
+from gpbppo.policy import Policy, config_from_header, load_policy, policy_from_params
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.ppo.factory import make_trainer
-from gpbppo.ppo.train import PPO, RunnerState, later_field_defaults
+from gpbppo.ppo.train import LATER_FIELDS, PPO, RunnerState, later_field_defaults
 
 RUN_FILE = "run.json"
+MAX_RUN_FILE_BYTES = 1 << 20
 METRICS_FILE = "metrics.jsonl"
 # what a run writes into its directory, cleared when a new run replaces it (``force``)
 TRACKER_DIRS = ("tensorboard", "wandb")
@@ -137,12 +142,12 @@ def _read_run_file(run_dir: Path) -> dict | None:
     path = Path(run_dir) / RUN_FILE
     if not path.exists():
         return None
-    try:
-        meta = json.loads(path.read_text())
+    try:  # bounded: a run.json is a few KB; a deep or huge one is refused, not recursed into
+        meta = read_json(path, "run file", MAX_RUN_FILE_BYTES)
         if not isinstance(meta, dict):
             raise ValueError("not a JSON object")
         return meta
-    except (OSError, UnicodeDecodeError, ValueError) as err:
+    except ValueError as err:
         raise RunDirError(f"{path} cannot be read ({err})") from err
 
 
@@ -201,13 +206,42 @@ def _write_run_file(run_dir: Path, config: PPOConfig, seed: int, update: int) ->
     atomic_write_text(run_dir / RUN_FILE, json.dumps(run_meta(config, seed, update), indent=2))
 
 
+def _header_seed(file: Path, meta: dict) -> int:
+    """The seed a checkpoint's header records; ``CheckpointError`` if it has none."""
+    seed = meta.get("seed")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**32:
+        raise CheckpointError(
+            f"{file} has no valid seed in its header (expected an integer in [0, 2^32), "
+            f"got {seed!r})"
+        )
+    return seed
+
+
 def _restore(run_dir: Path, ppo: PPO) -> tuple[RunnerState, int]:
     """The runner state of the newest good checkpoint of ``run_dir`` and its seed; refused
-    if its config or environment is not the one ``run.json`` records."""
-    template = ppo.init(jax.random.PRNGKey(0))
+    if its config or environment is not the one ``run.json`` records.
 
-    def restore(file: Path, meta: dict, arrays: dict) -> tuple[dict, RunnerState]:
-        return meta, unflatten_named(template, later_field_defaults(template, arrays), "state")
+    Bounded: the state's arrays are checked against the trainer's abstract state
+    (``jax.eval_shape``: nothing allocated) before any is read, and only they are read; the
+    parameters and optimiser state must be finite. A fresh state is built only for an older
+    checkpoint that lacks a field added since (``LATER_FIELDS``)."""
+    abstract = jax.eval_shape(ppo.init, jax.random.PRNGKey(0))
+    nbytes = sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(abstract))
+    if nbytes > MAX_CHECKPOINT_BYTES:
+        raise CheckpointError(
+            f"{run_dir}: its config asks for a training state of {nbytes / 2**30:.1f} GiB, over "
+            f"the {MAX_CHECKPOINT_BYTES / 2**30:.0f} GiB a checkpoint may hold"
+        )
+
+    def restore(file: Path, meta: dict, arrays) -> tuple[dict, RunnerState]:
+        config_from_header(file, meta)
+        _header_seed(file, meta)
+        missing = {f"state/{name}": None for name in LATER_FIELDS if f"state/{name}" not in arrays}
+        check_named(abstract, arrays, "state", missing)  # shapes and sizes, before reading
+        defaults = later_field_defaults(ppo.init(jax.random.PRNGKey(0)), {}) if missing else {}
+        runner = unflatten_named(abstract, arrays, "state", defaults)
+        require_finite((runner.params, runner.opt_state), file)
+        return meta, runner
 
     file, (meta, runner) = read_latest_checkpoint(run_dir, restore)
     recorded = _read_run_file(run_dir)
@@ -217,7 +251,7 @@ def _restore(run_dir: Path, ppo: PPO) -> tuple[RunnerState, int]:
             f"environment differ: {meta.get('env_id')} against {recorded.get('env_id')}); "
             "refusing to resume a mixed run directory"
         )
-    return jax.tree.map(jnp.asarray, runner), int(meta["seed"])
+    return jax.tree.map(jnp.asarray, runner), meta["seed"]
 
 
 def _truncate_metrics(path: Path, update: int) -> None:
@@ -237,11 +271,14 @@ def _truncate_metrics(path: Path, update: int) -> None:
 
 def load_run_config(run_dir: str | Path) -> PPOConfig:
     """The config a run directory was started with (from its newest good checkpoint)."""
-    _, (meta, _) = read_latest_checkpoint(_run_path(run_dir))
-    try:
-        return PPOConfig.from_dict(meta["config"])
-    except (KeyError, TypeError, ValueError) as err:
-        raise CheckpointError(f"{run_dir} has an invalid config in its header ({err})") from err
+    # the header alone: type-checked and validated (config_from_header), no array read
+    return read_latest_checkpoint(_run_path(run_dir), _config_of)[1]
+
+
+def _config_of(file: Path, meta: dict, arrays) -> PPOConfig:
+    config = config_from_header(file, meta)
+    _header_seed(file, meta)
+    return config
 
 
 def _run_path(out: str | Path) -> Path:
@@ -452,13 +489,29 @@ def _train_stacked(
 ) -> list[Policy]:
     """Runs that differ only in key and fixed preference, stacked and trained together."""
     compilation_cache.enable()  # before the first compile (GPBPPO_COMPILATION_CACHE=0: off)
+    with contextlib.ExitStack() as locks:
+        for out in outs:  # each run directory held for the whole program, as `train` holds it
+            locks.enter_context(run_lock(_run_path(out)))
+        return _train_stacked_locked(configs, keys, seeds, outs, chunk_updates, keep, progress)
+
+
+def _train_stacked_locked(
+    configs: list[PPOConfig],
+    keys: list[jax.Array],
+    seeds: list[int],
+    outs: list[str | Path],
+    chunk_updates: int,
+    keep: int,
+    progress: bool,
+) -> list[Policy]:
+    """``_train_stacked`` in run directories already locked."""
     ppo = make_trainer(configs[0])
     total = ppo.config.num_updates
     finished = []
     for out in outs:
-        try:
-            _, (meta, _) = read_latest_checkpoint(Path(out))
-            finished.append(meta["update"] == total)
+        try:  # the header alone says whether the run finished
+            _, meta = read_latest_checkpoint(Path(out), lambda file, meta, arrays: meta)
+            finished.append(meta.get("update") == total)
         except ValueError:
             finished.append(False)
     if not all(finished):

@@ -175,7 +175,7 @@ def test_flags_take_their_type_and_default_from_the_dataclass():
     [
         ("--steps", "-5", "argument --steps: expected a positive integer, got '-5'"),
         ("--num-envs", "2.5", "argument --num-envs: expected a positive integer, got '2.5'"),
-        ("--lr", "fast", "argument --lr: expected a finite number, got 'fast'"),
+        ("--lr", "fast", "argument --lr: expected a finite number > 0, got 'fast'"),
     ],
 )
 def test_bad_flag_values_exit_2(flag, text, message, capsys):

@@ -215,8 +215,16 @@ def test_renderers(key):
     [
         (dict(height=3, width=3, region_map=None), "grid has 9 free cells but needs 13"),
         (dict(walls=("#" * 8,) * 8, region_map=None), "grid has 0 free cells"),
-        (dict(walls=("." * 7,) * 8, region_map=None), r"walls layout has shape \(8, 7\)"),
-        (dict(region_map=("0000",) * 8), r"region map has shape \(8, 4\)"),
+        (
+            dict(walls=("." * 7,) * 8, region_map=None),
+            "walls line 1 .* 7 characters, expected width 8",
+        ),
+        (dict(walls=("." * 8,) * 7, region_map=None), "walls has 7 lines, expected height 8"),
+        (
+            dict(walls=("." * 8,) * 2 + ("..x.....",) + ("." * 8,) * 5),
+            "walls line 3 .* column 3: 'x'",
+        ),
+        (dict(region_map=("0000",) * 8), "region_map line 1 .* 4 characters, expected width 8"),
         (dict(region_map=("00002222",) * 8), r"never region\(s\) \[1\]"),
         # what the regions favour is the region shift's data (tests/evaluation/test_scenarios.py)
         (dict(region_preferences=((1.0, 0.0), (0.0, 1.0))), "scenario data.*region_shift"),

@@ -5,6 +5,7 @@ skipped only where neither is installed (``.ci/run`` installs both).
 """
 
 import json
+import re
 import shutil
 import socket
 import threading
@@ -168,7 +169,79 @@ def test_oversized_and_malformed_bodies(client):
     )
     assert response.status_code == 413 and "limit" in response.json()["detail"]
     response = client.post("/api/episode/fixed", content=b"{not json")
-    assert response.status_code == 422 and "not JSON" in response.json()["detail"]
+    assert response.status_code == 400 and "not valid JSON" in response.json()["detail"]
+
+
+def test_a_chunked_body_is_cut_off_at_the_limit_while_it_is_read(policy2, front_csv):
+    """Driven as the server drives the app (ASGI ``receive``, no content-length, 1 KB chunks
+    of a 10 MB body): the app answers 413 after reading just past the limit."""
+    import asyncio
+
+    app = create_app(policy2, "runs/small", front_csv)
+    received, sent = [], []
+
+    async def receive():
+        received.append(1)
+        return {"type": "http.request", "body": b"[" * 1024, "more_body": len(received) < 10_000}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {
+        "type": "http",
+        "asgi": {"version": "3.0"},
+        "http_version": "1.1",
+        "method": "POST",
+        "scheme": "http",
+        "path": "/api/episode/fixed",
+        "raw_path": b"/api/episode/fixed",
+        "query_string": b"",
+        "root_path": "",
+        "headers": [(b"transfer-encoding", b"chunked")],
+        "client": ("127.0.0.1", 1),
+        "server": ("127.0.0.1", 8000),
+    }
+    asyncio.run(app(scope, receive, send))
+    assert sent[0]["status"] == 413
+    assert len(received) <= MAX_BODY_BYTES // 1024 + 2  # the rest of the body is never read
+    assert b"limit" in b"".join(m.get("body", b"") for m in sent)
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        (b'{"preference": [0.5, 0.5], "seed": ' + b"7" * 5000 + b"}", "integer of 5000 digits"),
+        (b"[" * 5000 + b"]" * 5000, "nests deeper than 8 levels"),
+        (b'{"preference": ' + b"[" * 9 + b"0.5" + b"]" * 9 + b"}", "nests deeper than 8 levels"),
+        (b"\xff\xfe", "not UTF-8"),
+    ],
+)
+def test_hostile_bodies_are_400_not_500(client, body, message):
+    response = client.post("/api/episode/fixed", content=body)
+    assert response.status_code == 400 and message in response.json()["detail"]
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("a,b\n1,2\n", "lacks the column(s) preference_0, preference_1, objective_0"),
+        ("", "has no rows"),
+        ("index,preference_0,preference_1,objective_0,objective_1\n0,0.7,0.7,1,1\n", "sums to"),
+        ("index,preference_0,preference_1,objective_0,objective_1\n0,1,0,nan,1\n", "not finite"),
+        (
+            "index,preference_0,preference_1,preference_2,objective_0,objective_1,objective_2\n"
+            "0,1,0,0,1,1,1\n",
+            "is a front of 3 objectives; this run has 2",
+        ),
+    ],
+)
+def test_a_front_file_that_is_not_this_runs_front_is_refused(policy2, tmp_path, text, message):
+    from gpbppo.explorer.app import FrontFileError
+
+    path = tmp_path / "front.csv"
+    path.write_text(text)
+    with pytest.raises(FrontFileError, match=re.escape(message)):
+        create_app(policy2, "runs/x", path)
 
 
 def test_front_measured_when_no_results(policy2):

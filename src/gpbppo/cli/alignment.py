@@ -7,7 +7,15 @@ import argparse
 import json
 from pathlib import Path
 
-from gpbppo.cli.common import gathering_policy, nonnegative_int, positive_int
+from gpbppo.cli.common import (
+    MAX_GRID_EPISODES,
+    episodes,
+    gathering_policy,
+    integer,
+    number,
+    seed,
+    word_or_number,
+)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -114,8 +122,9 @@ def add_parsers(sub) -> None:
     )
     r.add_argument("run", help="run directory or checkpoint file (GPB or standard PPO)")
     r.add_argument("--preference", required=True, help="preference such as 0.7,0.3")
-    r.add_argument("--episodes", type=positive_int, default=10)
-    r.add_argument("--seed", type=nonnegative_int, default=0)
+    # observations of 5,000 gather-3obj episodes fit what load_demonstrations reads back
+    r.add_argument("--episodes", type=episodes(5_000), default=10)
+    r.add_argument("--seed", type=seed, default=0)
     r.add_argument("--greedy", action="store_true", help="take the most likely action")
     r.add_argument("--out", required=True, help="demonstrations file (.npz or .json)")
     r.set_defaults(func=cmd_record)
@@ -128,9 +137,13 @@ def add_parsers(sub) -> None:
     )
     i.add_argument("run", help="GPB PPO run directory or checkpoint")
     i.add_argument("--demos", required=True, help="demonstrations file (.npz or .json)")
-    i.add_argument("--grid-step", type=float, default=0.01, help="resolution of the estimate")
+    # 0.001: 501,501 candidates for 3 objectives; finer grids do not fit in memory
+    i.add_argument(
+        "--grid-step", type=number(0.001, 1.0), default=0.01, help="resolution of the estimate"
+    )
     i.add_argument(
         "--coarse-step",
+        type=word_or_number(("auto", "none"), 0.001, 1.0),
         default="auto",
         help="coarse-to-fine search from this step; 'none' evaluates every grid point; "
         "'auto': 0.05 for 3+ objectives, none for 2",
@@ -148,15 +161,15 @@ def add_parsers(sub) -> None:
     a.add_argument("run", help="GPB PPO run directory or checkpoint")
     a.add_argument("--experts", required=True, help="experts file (JSON)")
     a.add_argument("--rule", choices=["mean", "maxmin", "both"], default="both")
-    a.add_argument("--episodes", type=positive_int, default=500)
+    a.add_argument("--episodes", type=episodes(), default=500)
     a.add_argument(
         "--front-episodes",
-        type=positive_int,
+        type=episodes(MAX_GRID_EPISODES),
         default=100,
         help="episodes per grid preference for the front that maxmin searches",
     )
-    a.add_argument("--lookahead", type=positive_int, default=1, help="L for region scopes")
-    a.add_argument("--rollouts", type=positive_int, default=5, help="M for region scopes")
-    a.add_argument("--seed", type=nonnegative_int, default=0)
+    a.add_argument("--lookahead", type=integer(1, 1000), default=1, help="L for region scopes")
+    a.add_argument("--rollouts", type=integer(1, 100), default=5, help="M for region scopes")
+    a.add_argument("--seed", type=seed, default=0)
     a.add_argument("--json", default=None, metavar="FILE", help="also write the results here")
     a.set_defaults(func=cmd_align)

@@ -1,5 +1,9 @@
 """What several ``gpbppo`` commands share: argument types, the help layout, loading a run.
 
+The argument types are the one place numbers from the command line are checked: finite, in
+range (the range in the message), and within what the machine can hold (the memory guards
+below), so a bad number is an argparse error naming the option, never a traceback later.
+
 Nothing here imports JAX at module level: the parser is built from these on every call,
 ``--help`` included.
 """
@@ -7,30 +11,125 @@ Nothing here imports JAX at module level: the parser is built from these on ever
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import textwrap
 
+# JAX keys are 32-bit: PRNGKey(2**32) is PRNGKey(0), so a larger seed would alias a smaller one
+MAX_SEED = 2**32 - 1
+MAX_INT = 2**31 - 1  # what JAX's int32 counters and shapes hold
+# memory guards: the most episodes one command plays per preference. An evaluation keeps a key,
+# a preference and a reward vector per episode (about 64 bytes), so 10 preferences x 100,000
+# episodes is about 64 MB; the grid protocols (5151 preferences for three objectives) get less.
+MAX_EPISODES = 100_000
+MAX_GRID_EPISODES = 10_000
+MAX_WEIGHTS = 10_000  # equally spaced weights (pymoo's Riesz energy is quadratic in them)
 
-def positive_int(text: str) -> int:
-    """An argparse type: ``"500"`` or ``"5e2"`` -> 500; refuses 0, negatives, fractions."""
-    try:
-        value = int(float(text))
-    except (ValueError, OverflowError) as err:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from err
-    if value < 1 or value != float(text):
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+
+def _number(text: str) -> float:
+    """``text`` as a float, or ``ValueError`` (also for ``1e400``, which ``float`` makes inf)."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(text)
     return value
 
 
-def nonnegative_int(text: str) -> int:
-    """An argparse type: a non-negative integer seed."""
+def integer(low: int, high: int, what: str | None = None):
+    """An argparse type: an integer in ``[low, high]`` written ``500``, ``5e2`` or ``5_000``;
+    refuses fractions, ``inf``, ``nan`` and numbers out of range with the range in the
+    message (``what`` describes the value instead of "an integer")."""
+    described = what or (
+        "a positive integer" if low == 1 else "a non-negative integer" if low == 0 else "an integer"
+    )
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            try:
+                number = _number(text)
+            except (ValueError, OverflowError):
+                number = None
+            if number is None or number != int(number):
+                raise argparse.ArgumentTypeError(
+                    f"expected {described} in [{low}, {high}], got {text!r}"
+                ) from None
+            value = int(number)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(
+                f"expected {described} in [{low}, {high}], got {text!r}"
+            )
+        return value
+
+    parse.__name__ = "integer"  # argparse names the type in its own messages
+    return parse
+
+
+def number(low: float, high: float, low_open: bool = False, high_open: bool = False):
+    """An argparse type: a finite number in the interval ``[low, high]`` (``(`` or ``)`` where
+    open); refuses ``nan``, ``inf`` and ``1e400``."""
+    interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+
+    def parse(text: str) -> float:
+        try:
+            value = _number(text)
+        except (ValueError, OverflowError):
+            value = None
+        if (
+            value is None
+            or value < low
+            or value > high
+            or (low_open and value == low)
+            or (high_open and value == high)
+        ):
+            raise argparse.ArgumentTypeError(f"expected a number in {interval}, got {text!r}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def finite_vector(text: str) -> str:
+    """An argparse type: comma-separated finite numbers such as ``0,-25`` (the text is kept
+    for the command, which knows how many it needs)."""
     try:
-        value = int(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from err
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
+        [_number(item) for item in text.split(",")]
+    except (ValueError, OverflowError):
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated finite numbers such as 0,-25, got {text!r}"
+        ) from None
+    return text
+
+
+def word_or_number(words: tuple[str, ...], low: float, high: float):
+    """An argparse type: one of ``words`` (any case) or a number in ``[low, high]``; the text
+    is returned (lower-cased) for the command to interpret."""
+    as_number = number(low, high)
+
+    def parse(text: str) -> str:
+        if text.strip().lower() in words:
+            return text.strip().lower()
+        try:
+            as_number(text)
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(
+                f"expected {', '.join(words)} or a number in [{low:g}, {high:g}], got {text!r}"
+            ) from None
+        return text
+
+    parse.__name__ = "word_or_number"
+    return parse
+
+
+positive_int = integer(1, MAX_INT)
+nonnegative_int = integer(0, MAX_INT)
+seed = integer(0, MAX_SEED, "a seed")
+port = integer(1, 65_535, "a TCP port")
+
+
+def episodes(limit: int = MAX_EPISODES):
+    """An argparse type: a number of episodes per preference, at most ``limit``."""
+    return integer(1, limit, "a number of episodes")
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -74,4 +173,20 @@ def gathering_policy(path, command: str):
     return load_policy(path).require_gathering(command)
 
 
-__all__ = ["HelpFormatter", "gathering_policy", "nonnegative_int", "positive_int"]
+__all__ = [
+    "MAX_EPISODES",
+    "MAX_GRID_EPISODES",
+    "MAX_SEED",
+    "MAX_WEIGHTS",
+    "HelpFormatter",
+    "episodes",
+    "finite_vector",
+    "gathering_policy",
+    "integer",
+    "nonnegative_int",
+    "number",
+    "port",
+    "positive_int",
+    "seed",
+    "word_or_number",
+]

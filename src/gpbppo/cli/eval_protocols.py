@@ -13,7 +13,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from gpbppo.cli.common import gathering_policy, nonnegative_int, positive_int
+from gpbppo.cli.common import (
+    MAX_EPISODES,
+    MAX_GRID_EPISODES,
+    episodes,
+    gathering_policy,
+    integer,
+    seed,
+)
 
 
 @dataclass(frozen=True)
@@ -55,13 +62,18 @@ MODEL = Argument(
 )
 LOOKAHEAD = Argument(
     ("--lookahead",),
-    {"type": positive_int, "nargs": "+", "default": [1, 5, 10, 15], "help": "look-ahead lengths L"},
+    {
+        "type": integer(1, 1000),
+        "nargs": "+",
+        "default": [1, 5, 10, 15],
+        "help": "look-ahead lengths L",
+    },
 )
-ROLLOUTS = Argument(("--rollouts",), {"type": positive_int, "default": 5, "help": "rollouts M"})
+ROLLOUTS = Argument(("--rollouts",), {"type": integer(1, 100), "default": 5, "help": "rollouts M"})
 COUNTS = Argument(
     ("--counts",),
     {
-        "type": positive_int,
+        "type": integer(1, MAX_GRID_EPISODES),
         "nargs": "+",
         "default": [1, 2, 5, 10, 50],
         "help": "numbers of demonstration episodes to infer from",
@@ -233,7 +245,9 @@ def add_parser(sub) -> None:
         p = protocols.add_parser(name, help=spec.help, description=spec.help)
         for argument in spec.arguments:
             p.add_argument(*argument.names, **argument.options)
-        p.add_argument("--episodes", type=positive_int, default=spec.episodes)
-        p.add_argument("--seed", type=nonnegative_int, default=0)
+        # the grid protocols play every preference of the 0.01 grid (5151 for 3 objectives)
+        limit = MAX_GRID_EPISODES if name in ("front", "granularity") else MAX_EPISODES
+        p.add_argument("--episodes", type=episodes(limit), default=spec.episodes)
+        p.add_argument("--seed", type=seed, default=0)
         p.add_argument("--out", required=True, help="results directory")
         p.set_defaults(func=cmd_eval)

@@ -9,7 +9,15 @@ import json
 import time
 from pathlib import Path
 
-from gpbppo.cli.common import gathering_policy, nonnegative_int, positive_int
+from gpbppo.cli.common import (
+    MAX_WEIGHTS,
+    episodes,
+    finite_vector,
+    gathering_policy,
+    integer,
+    number,
+    seed,
+)
 
 QUALITY_NOTE = (
     "optimum: the exact optimum of these same episodes (docs/spec.md §5.3), the quality "
@@ -254,14 +262,14 @@ def optimum_rows(env_id: str, prefs, episodes: int, seed: int) -> list[dict]:
 
 
 def cmd_optimum(args: argparse.Namespace) -> int:
-    from gpbppo.envs.registry import canonical_id, is_gathering, make
+    from gpbppo.envs.registry import canonical_id, is_gathering, make, resolve_env_id
     from gpbppo.preferences import SELECTED_PREFERENCES, format_preference, parse_preference
 
-    env_id = canonical_id(args.env)
+    env_id = canonical_id(resolve_env_id(args.env))  # a variant file: registered by its name
     if not is_gathering(env_id):
         raise ValueError(
-            f"the exact optimum is defined for the gathering grids (gather-2obj, gather-3obj), "
-            f"not {args.env}"
+            "the exact optimum is defined for the gathering grids (gather-2obj, gather-3obj "
+            f"and variants), not {args.env}"
         )
     env, params = make(env_id)
     k = env.num_objectives
@@ -347,21 +355,23 @@ def add_parsers(sub) -> None:
     )
     e.add_argument(
         "--episodes",
-        type=positive_int,
+        type=episodes(),
         default=None,
         help="episodes per preference (default 1000; 5 per weight on MO-Gymnasium envs)",
     )
-    e.add_argument("--weights", type=positive_int, default=100, help="MO-Gymnasium envs: weights")
+    e.add_argument(
+        "--weights", type=integer(1, MAX_WEIGHTS), default=100, help="MO-Gymnasium envs: weights"
+    )
     e.add_argument(
         "--gamma",
-        type=float,
+        type=number(0.0, 1.0),
         default=None,
         help="MO-Gymnasium envs: discount of the front (default: the policy's own, as "
         "MORL-Baselines' policy_evaluation_mo takes agent.gamma)",
     )
     e.add_argument(
         "--eum-weights",
-        type=nonnegative_int,
+        type=integer(0, MAX_WEIGHTS),
         default=None,
         help="MO-Gymnasium envs: EUM over this many equally spaced weights (default 50, "
         "MORL-Baselines'; 0: over the evaluated weights)",
@@ -374,11 +384,12 @@ def add_parsers(sub) -> None:
     )
     e.add_argument(
         "--ref-point",
+        type=finite_vector,
         default=None,
         help="MO-Gymnasium envs: hypervolume reference point, e.g. 0,-25 (default: stated "
         "per environment)",
     )
-    e.add_argument("--seed", type=nonnegative_int, default=0)
+    e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--greedy", action="store_true", help="take the most likely action")
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
@@ -390,15 +401,17 @@ def add_parsers(sub) -> None:
         "reach, per layout) ± its standard error at each preference (default: the selected "
         "preferences of the environment), over the layouts `gpbppo evaluate --seed` draws.",
     )
-    o.add_argument("--env", default="gather-2obj", help="a gathering environment id")
+    o.add_argument(
+        "--env", default="gather-2obj", help="a gathering environment id or variant file"
+    )
     o.add_argument(
         "--preference",
         action="append",
         default=None,
         help="preference such as 0.7,0.3 (repeatable)",
     )
-    o.add_argument("--episodes", type=positive_int, default=1000, help="layouts per preference")
-    o.add_argument("--seed", type=nonnegative_int, default=0)
+    o.add_argument("--episodes", type=episodes(), default=1000, help="layouts per preference")
+    o.add_argument("--seed", type=seed, default=0)
     o.add_argument("--json", action="store_true", help="print JSON instead of a table")
     o.set_defaults(func=cmd_optimum)
 
@@ -409,9 +422,11 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("run", help="run directory or checkpoint file")
     p.add_argument("--preference", required=True, help="preference such as 0.7,0.3")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--greedy", action="store_true", help="take the most likely action")
     p.add_argument("--gif", default=None, help="save the episode as an animated GIF")
-    p.add_argument("--delay", type=float, default=0.0, help="seconds between printed frames")
+    p.add_argument(
+        "--delay", type=number(0.0, 10.0), default=0.0, help="seconds between printed frames"
+    )
     p.add_argument("--quiet", action="store_true", help="print only the summary")
     p.set_defaults(func=cmd_play)

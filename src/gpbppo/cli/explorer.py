@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gpbppo.cli.common import gathering_policy, positive_int
+from gpbppo.cli.common import gathering_policy, port
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
         "region-shift scenarios.",
     )
     e.add_argument("run", help="GPB PPO run directory or checkpoint")
-    e.add_argument("--port", type=positive_int, default=8000)
+    e.add_argument("--port", type=port, default=8000)
     e.add_argument(
         "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
     )

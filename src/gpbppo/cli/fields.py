@@ -10,12 +10,15 @@ that set config fields):
 =================================  ==========================================================
 field type                         accepted text
 =================================  ==========================================================
-``int``                            ``64``, ``9_000_000``, ``9e6`` (integral); >= 1 for the
-                                   fields in ``config.POSITIVE_INTS``
-``float``                          ``3e-4``, ``0.99``, ``1`` (finite)
+``int``                            ``64``, ``9_000_000``, ``9e6`` (integral, at most 2^31 - 1
+                                   or the field's ``LIMITS`` entry); >= 1 for the fields in
+                                   ``config.POSITIVE_INTS``
+``float``                          ``3e-4``, ``0.99``, ``1`` (finite; > 0 for the fields in
+                                   ``ABOVE_ZERO``)
 ``bool``                           ``true`` or ``false`` (any case), nothing else
 ``str``                            the text as written (``sampling=0.05`` is the string "0.05")
-``tuple[int, ...]``                ``[64,64]``, ``64x64`` or ``64`` (one layer)
+``tuple[int, ...]``                ``[64,64]``, ``64x64`` or ``64`` (one layer); at most
+                                   ``MAX_LAYERS`` entries, each within the field's limit
 ``tuple[float, ...] | None``       ``[0.7,0.3]``, ``0.7x0.3`` or ``none``
 =================================  ==========================================================
 
@@ -38,6 +41,23 @@ CONFIG_SOURCE = Path(__file__).resolve().parent.parent / "ppo" / "config.py"
 SCALARS = ("int", "float", "bool", "str")
 NONE_WORDS = ("none", "null")
 USAGE = {"--set": "FIELD=VALUE", "--grid": "FIELD=V1,V2,..."}
+MAX_INT = 2**31 - 1  # JAX's int32 counters and shapes
+# memory guards: the fields that size the rollout buffers (num_envs x num_steps observations,
+# 4 M at these limits) and the network (a dense layer's width); a typo such as num_envs=1e9
+# is refused here, with the limit in the message, instead of asking for terabytes
+LIMITS = {
+    "num_envs": 4096,
+    "num_steps": 1024,
+    "num_epochs": 1000,
+    "num_minibatches": 4096,
+    "trunk_features": 8192,
+    "head_features": 8192,
+    "conv_features": 1024,
+    "mlp_features": 8192,
+}
+MAX_LAYERS = 16
+# floats whose 0 is degenerate: a learning rate or a gradient-norm clip of 0 trains nothing
+ABOVE_ZERO = ("learning_rate", "max_grad_norm")
 
 
 @dataclass(frozen=True)
@@ -52,6 +72,8 @@ class ConfigField:
     element: str | None = None
     optional: bool = False
     positive: bool = False
+    maximum: int | None = None  # ints and int tuples: the largest value (entry) accepted
+    above_zero: bool = False  # floats: must be > 0
 
     @property
     def expected(self) -> str:
@@ -63,7 +85,7 @@ class ConfigField:
             return f"none or {text}" if self.optional else text
         text = {
             "int": "a positive integer" if self.positive else "an integer",
-            "float": "a finite number",
+            "float": "a finite number > 0" if self.above_zero else "a finite number",
             "bool": "true or false",
             "str": "a string",
         }[self.kind]
@@ -82,12 +104,27 @@ class ConfigField:
             return None
         try:
             if self.kind == "tuple":
-                return tuple(_scalar(self.element, item) for item in _tuple_items(stripped))
-            value = _scalar(self.kind, text if self.kind == "str" else stripped)
+                value = tuple(_scalar(self.element, item) for item in _tuple_items(stripped))
+                entries = value
+            else:
+                value = _scalar(self.kind, text if self.kind == "str" else stripped)
+                entries = (value,)
         except ValueError:
             raise ValueError(f"expected {self.expected}, got {text!r}") from None
-        if self.positive and value < 1:
+        if self.kind not in ("int", "float", "tuple"):
+            return value
+        if (self.positive and value < 1) or (self.above_zero and value <= 0):
             raise ValueError(f"expected {self.expected}, got {text!r}")
+        if self.maximum is not None and any(abs(v) > self.maximum for v in entries):
+            each = "each entry " if self.kind == "tuple" else ""
+            raise ValueError(
+                f"expected {self.expected}, {each}at most {self.maximum:,} (a memory guard), "
+                f"got {text!r}"
+            )
+        if len(entries) > MAX_LAYERS:
+            raise ValueError(
+                f"expected {self.expected} of at most {MAX_LAYERS} entries, got {text!r}"
+            )
         return value
 
     def format(self, value: Any) -> str:
@@ -116,12 +153,13 @@ def _scalar(kind: str, text: str) -> Any:
         return text.lower() == "true"
     if kind == "int":
         try:
-            return int(text)
+            value = int(text)
         except ValueError:
-            value = float(text)  # 9e6: an integer written as a float
-            if not math.isfinite(value) or value != int(value):
+            number = float(text)  # 9e6: an integer written as a float
+            if not math.isfinite(number) or number != int(number):
                 raise ValueError(text) from None
-            return int(value)
+            value = int(number)
+        return value  # 1e20 is an integer too: ConfigField.parse checks it against its limit
     value = float(text)
     if not math.isfinite(value):
         raise ValueError(text)
@@ -205,6 +243,8 @@ def config_fields() -> dict[str, ConfigField]:
             element=element,
             optional=optional,
             positive=name in positive,
+            maximum=LIMITS.get(name, MAX_INT if "int" in (kind, element) else None),
+            above_zero=name in ABOVE_ZERO,
         )
     return fields
 

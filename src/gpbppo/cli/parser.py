@@ -1,7 +1,8 @@
 """The ``gpbppo`` argument parser: each command module adds its own subparsers.
 
 Building it imports no JAX (the command modules import the library inside their command
-functions), so ``gpbppo --help`` and argument errors stay fast.
+functions), so ``gpbppo --help`` and argument errors stay fast. An argument error is one line
+(``Parser.error``) naming the command and pointing at its ``--help``, not the usage block.
 """
 
 from __future__ import annotations
@@ -11,8 +12,18 @@ import argparse
 from gpbppo.cli import alignment, eval_protocols, evaluate, explorer, reproduce, scale, train
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser, whose errors are one line: ``gpbppo train: error: argument --steps:
+    expected ... (see gpbppo train --help)``, exit status 2. Subparsers are of this class too
+    (argparse makes them of their parent's)."""
+
+    def error(self, message: str):
+        message = " ".join(message.split())
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="gpbppo",
         description="Generalized Preference-Based PPO: one policy for any preference over "
         "objectives.",

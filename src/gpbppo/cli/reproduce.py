@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gpbppo.cli.common import nonnegative_int, positive_int
+from gpbppo.cli.common import integer, seed
 from gpbppo.cli.scale import add_backend_options, backend_from
 
 
@@ -54,10 +54,10 @@ def add_parsers(sub) -> None:
         default="small",
         help="small: minutes on 2 cores; full: the thesis' Table A.1 budget",
     )
-    r.add_argument("--seed", type=nonnegative_int, default=0)
+    r.add_argument("--seed", type=seed, default=0)
     r.add_argument(
         "--eval-blocks",
-        type=positive_int,
+        type=integer(1, 5151),  # at most one task per preference of the 3-objective grid
         default=1,
         help="split the front's 0.01-grid evaluation into this many tasks",
     )

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from gpbppo.cli.common import HelpFormatter, nonnegative_int, positive_int
+from gpbppo.cli.common import HelpFormatter, episodes, integer, number, seed
 from gpbppo.cli.fields import (
     add_config_option,
     config_field,
@@ -57,10 +57,14 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
         "auto (default): ray if it is installed, else local",
     )
     g.add_argument("--address", default=None, help="join this Ray cluster (e.g. HEAD_IP:6379)")
-    g.add_argument("--num-cpus", type=positive_int, default=None, help="CPUs of an embedded Ray")
-    g.add_argument("--cpus-per-task", type=float, default=1.0)
-    g.add_argument("--gpus-per-task", type=float, default=0.0, help="e.g. 0.5 to share a GPU")
-    g.add_argument("--retries", type=int, default=2, help="retries of a failing task")
+    g.add_argument(
+        "--num-cpus", type=integer(1, 4096), default=None, help="CPUs of an embedded Ray"
+    )
+    g.add_argument("--cpus-per-task", type=number(0.0, 4096.0, low_open=True), default=1.0)
+    g.add_argument(
+        "--gpus-per-task", type=number(0.0, 64.0), default=0.0, help="e.g. 0.5 to share a GPU"
+    )
+    g.add_argument("--retries", type=integer(0, 100), default=2, help="retries of a failing task")
 
 
 def backend_from(args: argparse.Namespace):
@@ -160,8 +164,8 @@ def add_parser(sub) -> None:
         metavar="FIELD=VALUE",
         help="a config value for every point, e.g. --set conv_features=16x16 (repeatable)",
     )
-    s.add_argument("--seeds", type=nonnegative_int, nargs="+", default=[0])
-    s.add_argument("--seeds-per-task", type=positive_int, default=None)
+    s.add_argument("--seeds", type=seed, nargs="+", default=[0])
+    s.add_argument("--seeds-per-task", type=integer(1, 1024), default=None)
     s.add_argument(
         "--preset",
         default="thesis",
@@ -175,7 +179,7 @@ def add_parser(sub) -> None:
         help="evaluate every run at this preference (repeatable; default: the selected "
         "preferences of docs/spec.md §4.2)",
     )
-    s.add_argument("--episodes", type=positive_int, default=200, help="per preference")
+    s.add_argument("--episodes", type=episodes(), default=200, help="per preference")
     s.add_argument("--out", required=True, help="sweep directory")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     add_backend_options(s)

@@ -12,7 +12,7 @@ import json
 import time
 from pathlib import Path
 
-from gpbppo.cli.common import HelpFormatter, nonnegative_int, positive_int
+from gpbppo.cli.common import MAX_WEIGHTS, HelpFormatter, episodes, integer, nonnegative_int, seed
 from gpbppo.cli.fields import add_config_option, fields_epilog, parse_overrides
 from gpbppo.presets import PRESETS, THESIS, preset_names
 
@@ -186,8 +186,8 @@ def add_parsers(sub) -> None:
     add_config_option(
         q, "learning_rate", "--lr", default=1e-3, note="higher than Table A.1's for a short run"
     )
-    q.add_argument("--episodes", type=positive_int, default=500, help="episodes per preference")
-    q.add_argument("--seed", type=nonnegative_int, default=0)
+    q.add_argument("--episodes", type=episodes(), default=500, help="episodes per preference")
+    q.add_argument("--seed", type=seed, default=0)
     q.add_argument("--out", default="runs/quickstart", help="run directory")
     q.add_argument("--force", action="store_true", help="replace another run already in --out")
     q.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -227,7 +227,7 @@ def add_parsers(sub) -> None:
         help="any other config field, e.g. --set gamma=0.99 --set mlp_features=[64,64] "
         "(repeatable; the fields, their types and defaults are listed below)",
     )
-    t.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the run")
+    t.add_argument("--seed", type=seed, default=0, help="seed of the run")
     t.add_argument(
         "--out",
         default=None,
@@ -261,14 +261,17 @@ def add_parsers(sub) -> None:
     )
     t.add_argument(
         "--eval-every",
-        type=int,
+        type=nonnegative_int,
         default=0,
         metavar="UPDATES",
         help="evaluate every this many updates and log eval/hypervolume and eval/eum (0: off)",
     )
     t.add_argument(
-        "--eval-weights", type=int, default=32, help="equally spaced weights per evaluation"
+        "--eval-weights",
+        type=integer(1, MAX_WEIGHTS),
+        default=32,
+        help="equally spaced weights per evaluation",
     )
-    t.add_argument("--eval-episodes", type=int, default=5, help="episodes per weight")
+    t.add_argument("--eval-episodes", type=episodes(), default=5, help="episodes per weight")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)

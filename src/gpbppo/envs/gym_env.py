@@ -1,84 +1,124 @@
 """The gathering environments as Gymnasium / MO-Gymnasium environments.
 
-``GatheringGymEnv`` runs the library's own JAX dynamics one step at a time on the host: a
-vector reward ``(K,)`` with its ``reward_space``, ``render_mode`` ``"rgb_array"`` or ``"ansi"``,
-and seeding through ``reset(seed=...)``. ``import gpbppo`` registers ``gpbppo/gather-2obj-v0``
-and ``gpbppo/gather-3obj-v0`` with this class as their entry point (from
-``gpbppo.envs.gym_registration``, which imports no JAX: this module is imported only by
-``make``), so that after ``import gpbppo``, ``mo_gymnasium.make("gpbppo/gather-2obj-v0")``
-works. The environment truncates itself after its horizon, so no ``TimeLimit`` is added.
+``GatheringGymEnv`` steps the NumPy implementation of the dynamics
+(``gathering.numpy_env.GatheringStepper``, tested step for step against the JAX environment):
+a vector reward ``(K,)`` with its ``reward_space``, ``render_mode`` ``"rgb_array"`` or
+``"ansi"``, seeding through ``reset(seed=...)``. It imports no JAX and holds only NumPy arrays
+and Python values, so it pickles, and runs in MO-Gymnasium's ``MOSyncVectorEnv`` and in
+``MOAsyncVectorEnv`` workers started with fork or spawn.
+
+``import gpbppo`` registers ``gpbppo/gather-2obj-v0`` and ``gpbppo/gather-3obj-v0`` with this
+class as their entry point (``gym_registration``), so ``mo_gymnasium.make(
+"gpbppo/gather-2obj-v0")`` works after it, and ``gymnasium.make("gpbppo:gpbppo/gather-2obj-v0")``
+anywhere. The environment truncates itself after its horizon (terminates, with
+``observe_time``), on the step the registration's ``max_episode_steps`` also ends it.
+
+``obs_format`` lays the observation out for the learner: ``"hwc"`` ``(H, W, C)`` (the JAX
+environment's), ``"chw"`` ``(C, H, W)`` (PyTorch convolutions), ``"flat"`` ``(H * W * C,)``
+(the ``"hwc"`` observation flattened: MLP learners such as MORL-Baselines' Envelope and PCN).
 """
 
 from __future__ import annotations
 
+import operator
+from types import SimpleNamespace
+
 import gymnasium
-import jax
-import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
+from gpbppo.envs.gathering.numpy_env import NUM_ACTIONS, GatheringStepper
 from gpbppo.envs.gathering.render import render_rgb, render_text
 from gpbppo.envs.gym_registration import (  # noqa: F401  (still importable from here)
     NAMESPACE,
     gymnasium_id,
     register_gymnasium_envs,
 )
-from gpbppo.envs.registry import make
+
+OBS_FORMATS = ("hwc", "chw", "flat")
 
 
 class GatheringGymEnv(gymnasium.Env):
-    """A registered gathering variant (``env_id``) behind the Gymnasium API.
+    """A gathering variant behind the Gymnasium API.
 
-    Observation ``(H, W, 2 + K)`` float32 in ``{0, 1}``; 8 discrete actions; reward ``(K,)``
-    float32 (``e_k`` when an item of objective ``k`` is collected).
+    ``env_id``: a preset id or alias, a registered variant's name, a variant file, a
+    ``GatheringSpec``, ``Variant`` or dict of its fields; ``overrides`` replace spec fields.
+    Observation in ``{0, 1}`` (the time to go in ``[0, 1]`` with ``observe_time``) float32,
+    laid out by ``obs_format``; 8 discrete actions; reward ``(K,)`` float32 (``e_k`` when an
+    item of objective ``k`` is collected).
     """
 
     metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
 
-    def __init__(self, env_id: str = "gather-2obj", render_mode: str | None = None, **overrides):
+    def __init__(
+        self,
+        env_id="gather-2obj",
+        render_mode: str | None = None,
+        obs_format: str = "hwc",
+        **overrides,
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
-        self.jax_env, self.jax_params = make(env_id, **overrides)
+        if obs_format not in OBS_FORMATS:
+            raise ValueError(
+                f"obs_format must be one of {', '.join(OBS_FORMATS)}, got {obs_format!r}"
+            )
+        self.dynamics = GatheringStepper(env_id, **overrides)
         self.env_id = env_id
         self.render_mode = render_mode
-        k = self.jax_env.num_objectives
-        self.observation_space = spaces.Box(0.0, 1.0, self.jax_env.observation_shape, np.float32)
-        self.action_space = spaces.Discrete(self.jax_env.num_actions)
+        self.obs_format = obs_format
+        height, width, channels = self.dynamics.observation_shape
+        shape = {
+            "hwc": (height, width, channels),
+            "chw": (channels, height, width),
+            "flat": (height * width * channels,),
+        }[obs_format]
+        k = self.dynamics.num_objectives
+        self.observation_space = spaces.Box(0.0, 1.0, shape, np.float32)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
         self.reward_space = spaces.Box(0.0, 1.0, (k,), np.float32)
         self.reward_dim = k
-        self._reset = jax.jit(self.jax_env.reset)
-        self._step = jax.jit(self.jax_env.step)
-        self._state = None
+        self._started = False
+
+    @property
+    def gathering_spec(self):
+        """The ``GatheringSpec`` this environment steps."""
+        return self.dynamics.spec
+
+    def _observation(self) -> np.ndarray:
+        obs = self.dynamics.obs  # the live (H, W, C) buffer: always hand out a copy
+        if self.obs_format == "chw":
+            return obs.transpose(2, 0, 1).copy()
+        if self.obs_format == "flat":
+            return obs.reshape(-1).copy()
+        return obs.copy()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
-        obs, self._state = self._reset(key, self.jax_params)
-        return np.asarray(obs, np.float32), {}
+        self.dynamics.reset(self.np_random)
+        self._started = True
+        return self._observation(), {}
 
     def step(self, action):
-        if self._state is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
-        if not self.action_space.contains(action):
+        try:
+            index = operator.index(action)  # ints, NumPy integers and 0-d integer arrays
+        except TypeError:
+            index = -1
+        if not 0 <= index < NUM_ACTIONS:
             raise ValueError(f"action {action!r} is not in {self.action_space}")
-        key = jax.random.PRNGKey(0)  # the dynamics are deterministic
-        obs, self._state, reward, terminated, truncated = self._step(
-            key, self._state, jnp.asarray(int(action), jnp.int32), self.jax_params
-        )
-        return (
-            np.asarray(obs, np.float32),
-            np.asarray(reward, np.float32),
-            bool(terminated),
-            bool(truncated),
-            {},
-        )
+        _, reward, terminated, truncated = self.dynamics.step(index)
+        return self._observation(), reward, terminated, truncated, {}
 
     def render(self):
-        if self._state is None or self.render_mode is None:
+        if not self._started or self.render_mode is None:
             return None
+        state = SimpleNamespace(**self.dynamics.get_state())
+        params = SimpleNamespace(walls=self.dynamics.walls, region_map=self.dynamics.region_map)
         if self.render_mode == "ansi":
-            return render_text(self._state, self.jax_params)
-        return render_rgb(self._state, self.jax_params)
+            return render_text(state, params)
+        return render_rgb(state, params)

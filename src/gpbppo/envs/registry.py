@@ -2,8 +2,16 @@
 
 The gathering variants' ids are versioned (``gather-2obj-v0``); the bare preset name
 (``gather-2obj``) is an alias of its latest version. ``make_from_spec`` builds any variant from
-data, so new layouts need no code. The JAX ports of MO-Gymnasium environments keep
-MO-Gymnasium's ids (``deep-sea-treasure-v0``, ``resource-gathering-v0``).
+data, so new layouts need no code: ``make`` also takes a ``GatheringSpec``, a variant file
+(``.toml``/``.json``, docs/variants.md) or a dict of its fields, and ``register(name, spec)``
+names a variant in this process so that every id-taking function (``env_kind``,
+``canonical_id``, ``spec_of``, ``load_env``) takes the name. The JAX ports of MO-Gymnasium
+environments keep MO-Gymnasium's ids (``deep-sea-treasure-v0``, ``resource-gathering-v0``).
+
+``resolve_env_id`` turns whatever names an environment into the string a config holds
+(registering a variant under its name) and ``portable_env_id`` back into what a run file
+holds: the id itself, or a variant's whole definition (``Variant.to_dict``), so a run of a
+variant reloads in a process that never saw its file.
 
 ``env_kind(id, rollout)`` says what an id is (``kinds.EnvKind``: stepped in JAX or on the host,
 a gathering grid or not) without building anything; ``load_env(id, rollout)`` is what the
@@ -19,16 +27,24 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import jax.numpy as jnp
-import numpy as np
 
 from gpbppo.envs.deep_sea_treasure import DeepSeaTreasure
 from gpbppo.envs.gathering.env import GatheringEnv
-from gpbppo.envs.gathering.layouts import PRESETS, GatheringSpec, parse_regions, parse_walls
+from gpbppo.envs.gathering.layouts import PRESETS, REGION_PREFERENCES, VERSION, GatheringSpec
 from gpbppo.envs.gathering.types import EnvParams
+from gpbppo.envs.gathering.variants import (
+    Variant,
+    is_variant_file,
+    preset_name,
+    register_variant,
+    registered_variant,
+    resolve_variant,
+    validate_spec,
+    variant_names,
+)
 from gpbppo.envs.kinds import HOST, JAX, EnvKind, UnknownEnvironment
 from gpbppo.envs.resource_gathering import ResourceGathering
 
-VERSION = "v0"
 # JAX ports of MO-Gymnasium environments, under MO-Gymnasium's ids
 PORTS = {"deep-sea-treasure-v0": DeepSeaTreasure, "resource-gathering-v0": ResourceGathering}
 ROLLOUTS = ("auto", "jax", "host")
@@ -39,14 +55,13 @@ def registered_ids() -> list[str]:
     return [f"{name}-{VERSION}" for name in PRESETS]
 
 
-def _preset_name(env_id: str) -> str:
-    """``"gather-2obj-v0"`` or ``"gather-2obj"`` -> ``"gather-2obj"`` (a key of ``PRESETS``
-    when ``env_id`` names a gathering variant)."""
-    return env_id[: -len(VERSION) - 1] if env_id.endswith(f"-{VERSION}") else env_id
-
-
 def _jax_ids() -> str:
-    return ", ".join(registered_ids() + list(PORTS))
+    return ", ".join(registered_ids() + variant_names() + list(PORTS))
+
+
+def _is_gathering(env_id: str) -> bool:
+    """A preset (id or alias) or a variant registered in this process."""
+    return preset_name(env_id) is not None or registered_variant(env_id) is not None
 
 
 def env_kind(env_id: str, rollout: str = "auto") -> EnvKind:
@@ -56,7 +71,7 @@ def env_kind(env_id: str, rollout: str = "auto") -> EnvKind:
     MO-Gymnasium one is only found out by ``load_env``."""
     if rollout not in ROLLOUTS:
         raise ValueError(f"rollout must be one of {', '.join(ROLLOUTS)}, got {rollout!r}")
-    gathering = _preset_name(env_id) in PRESETS
+    gathering = _is_gathering(env_id)
     if gathering and rollout == HOST:
         raise ValueError(
             f"{env_id} runs in JAX only; use gpbppo/{env_id} through gymnasium for the host"
@@ -76,12 +91,13 @@ def is_gathering(env_id: str) -> bool:
 
 
 def canonical_id(env_id: str) -> str:
-    """The versioned id for ``env_id`` (alias or versioned); ``ValueError`` if unknown."""
-    if env_id in PORTS:
+    """The versioned id for ``env_id`` (alias or versioned; a registered variant's name is its
+    own id); ``ValueError`` if unknown."""
+    if env_id in PORTS or registered_variant(env_id) is not None:
         return env_id
-    name = _preset_name(env_id)
-    if name not in PRESETS:
-        known = registered_ids() + list(PORTS)
+    name = preset_name(env_id)
+    if name is None:
+        known = registered_ids() + variant_names() + list(PORTS)
         close = difflib.get_close_matches(env_id, list(PRESETS) + known, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise UnknownEnvironment(
@@ -91,39 +107,90 @@ def canonical_id(env_id: str) -> str:
 
 
 def spec_of(env_id: str) -> GatheringSpec:
-    """The data that defines a registered environment."""
-    return PRESETS[canonical_id(env_id)[: -len(VERSION) - 1]]
+    """The data that defines a gathering environment (a preset or a registered variant)."""
+    canonical = canonical_id(env_id)
+    variant = registered_variant(canonical)
+    return variant.spec if variant is not None else PRESETS[preset_name(canonical)]
+
+
+def region_preferences_of(env_id: str) -> tuple[tuple[float, ...], ...]:
+    """What each region of a gathering environment favours, ``(R, K)`` rows: the presets'
+    (``REGION_PREFERENCES``), a variant's from its file; a variant without them has them only
+    if it has one region (the uniform preference, docs/spec.md §1.5). ``ValueError`` else."""
+    canonical = canonical_id(env_id)
+    variant = registered_variant(canonical)
+    if variant is None:
+        name = preset_name(canonical)
+        if name is None:
+            raise ValueError(
+                f"{env_id} is not a gathering environment: it has no preset region "
+                "preferences; pass region_preferences (R, K)"
+            )
+        return REGION_PREFERENCES[name]
+    if variant.region_preferences is not None:
+        return variant.region_preferences
+    _, regions = validate_spec(variant.spec, f"variant {variant.name!r}")
+    if regions.max() > 0:
+        raise ValueError(
+            f"variant {variant.name!r} has {int(regions.max()) + 1} regions but no "
+            "region_preferences: add them to its file (one row per region, docs/variants.md)"
+            " or pass region_preferences (R, K) to the region shift"
+        )
+    k = variant.spec.num_objectives
+    return (tuple(1.0 / k for _ in range(k)),)
+
+
+def register(
+    name: str,
+    spec: GatheringSpec | Variant | str | dict,
+    region_preferences=None,
+    overwrite: bool = False,
+) -> str:
+    """Name a gathering variant in this process, so that ``make(name)``, ``PPOConfig(env_id=
+    name)`` and the commands run in it take the name; returns it. ``spec``: a
+    ``GatheringSpec`` (with ``region_preferences (R, K)`` for the region shift, optional), a
+    ``Variant``, a variant file or a dict of its fields. ``ValueError`` when the name is a
+    preset's or versioned (``-v0``), or another definition holds it (unless ``overwrite``).
+    With Gymnasium installed the variant is also ``gymnasium.make("gpbppo/<name>")``."""
+    variant = resolve_variant(spec)
+    if region_preferences is not None:
+        variant = Variant.from_dict(
+            {**variant.to_dict(), "region_preferences": region_preferences}, f"variant {name!r}"
+        )
+    variant = register_variant(Variant(name, variant.spec, variant.region_preferences), overwrite)
+    _register_with_gymnasium(variant)
+    return name
+
+
+def _register_with_gymnasium(variant: Variant) -> None:
+    try:
+        from gpbppo.envs.gym_registration import register_gymnasium_variant
+    except ImportError:  # Gymnasium is optional
+        return
+    register_gymnasium_variant(variant.name, variant.to_dict(), variant.spec.max_steps)
+
+
+def resolve_env_id(env) -> str:
+    """The string a config holds for ``env``: an id as given (a preset, a port, a registered
+    variant or a MO-Gymnasium id), or for a variant (a ``GatheringSpec``, ``Variant``, file or
+    dict of fields) its name, after registering it. A spec without a name is named after its
+    content (``variant-<hash>``); a file after its ``name`` field, else its stem."""
+    if isinstance(env, str) and not is_variant_file(env):
+        return env
+    variant = resolve_variant(env)
+    return register(variant.name, variant)
+
+
+def portable_env_id(env_id: str) -> str | dict:
+    """What a run file stores for ``env_id``: the id, or for a registered variant its whole
+    definition (``Variant.to_dict``), which ``resolve_env_id`` reads back in any process."""
+    variant = registered_variant(env_id)
+    return env_id if variant is None else variant.to_dict()
 
 
 def make_from_spec(spec: GatheringSpec) -> tuple[GatheringEnv, EnvParams]:
-    """Build ``(env, params)`` from a ``GatheringSpec``, validating it."""
-    for name in ("height", "width", "num_objectives", "items_per_objective", "max_steps"):
-        value = getattr(spec, name)
-        if not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    if spec.num_objectives > 9:
-        raise ValueError(f"num_objectives must be at most 9, got {spec.num_objectives}")
-    shape = (spec.height, spec.width)
-    walls = parse_walls(spec.walls) if spec.walls else np.zeros(shape, bool)
-    if walls.shape != shape:
-        raise ValueError(f"walls layout has shape {walls.shape}, expected {shape}")
-    free = int((~walls).sum())
-    needed = 1 + spec.num_objectives * spec.items_per_objective
-    if free < needed:
-        raise ValueError(
-            f"grid has {free} free cells but needs {needed} (1 agent + "
-            f"{spec.num_objectives} x {spec.items_per_objective} items)"
-        )
-    regions = parse_regions(spec.region_map) if spec.region_map else np.zeros(shape, np.int32)
-    if regions.shape != shape:
-        raise ValueError(f"region map has shape {regions.shape}, expected {shape}")
-    num_regions = int(regions.max()) + 1
-    missing = sorted(set(range(num_regions)) - set(np.unique(regions).tolist()))
-    if missing:
-        raise ValueError(
-            f"region map uses regions up to {num_regions - 1} but never region(s) {missing}: "
-            "number the regions 0..R-1"
-        )
+    """Build ``(env, params)`` from a ``GatheringSpec``, validating it (``validate_spec``)."""
+    walls, regions = validate_spec(spec, "GatheringSpec")
     env = GatheringEnv(
         spec.height,
         spec.width,
@@ -139,10 +206,11 @@ def make_from_spec(spec: GatheringSpec) -> tuple[GatheringEnv, EnvParams]:
     return env, params
 
 
-def make(env_id: str, **overrides):
-    """``(env, params)`` of a registered JAX environment; for a gathering variant, keyword
-    ``overrides`` replace spec fields."""
-    if env_id in PORTS:
+def make(env_id, **overrides):
+    """``(env, params)`` of a JAX environment: a registered id, or a gathering variant given as
+    a ``GatheringSpec``, a ``Variant``, a variant file or a dict of its fields. For a gathering
+    variant, keyword ``overrides`` replace spec fields."""
+    if isinstance(env_id, str) and env_id in PORTS:
         if overrides:
             raise ValueError(f"{env_id} takes no overrides, got {', '.join(overrides)}")
         env = PORTS[env_id]()
@@ -153,7 +221,9 @@ def make(env_id: str, **overrides):
             "the region shift (gpbppo.evaluation.scenarios.region_shift_episodes(..., "
             "region_preferences)); the presets' are scenarios.region_preferences(env_id)"
         )
-    spec = spec_of(env_id)
+    spec = spec_of(env_id) if isinstance(env_id, str) and not is_variant_file(env_id) else None
+    if spec is None:
+        spec = resolve_variant(env_id).spec
     if overrides:
         spec = replace(spec, **overrides)
     return make_from_spec(spec)

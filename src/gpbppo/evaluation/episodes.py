@@ -27,16 +27,17 @@ from typing import Any, ClassVar, Protocol
 import jax
 import jax.numpy as jnp
 
+from gpbppo.networks import action_distribution
 from gpbppo.struct import pytree_dataclass, static_field
 
 
 def act(network, params, obs, preference, key, greedy: bool) -> jax.Array:
-    """One action for one observation ``(*obs_shape)`` at ``preference (K,)``: sampled, or the
-    most likely with ``greedy``."""
-    logits, _ = network.apply(params, obs[None], preference[None])
-    if greedy:
-        return jnp.argmax(logits[0])
-    return jax.random.categorical(key, logits[0])
+    """One action for one observation ``(*obs_shape)`` at ``preference (K,)``: sampled from the
+    network's action distribution, or its mode with ``greedy``."""
+    dist_params, _ = network.apply(params, obs[None], preference[None])
+    dist = action_distribution(network, dist_params)
+    action = dist.mode() if greedy else dist.sample(key)
+    return action[0]
 
 
 def without_truncation(env_params, horizon: int):

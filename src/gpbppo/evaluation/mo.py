@@ -30,6 +30,22 @@ REFERENCE_POINTS = {
     "resource-gathering-v0": (-1.0, -1.0, -1.0),
     "four-room-v0": (-1.0, -1.0, -1.0),
     "minecart-v0": (-1.0, -1.0, -200.0),
+    # MORL-Baselines' MuJoCo runs (openrlbenchmark, 2023): [-100, -100] for the 2-objective ids
+    **{
+        env_id: (-100.0, -100.0)
+        for env_id in (
+            "mo-halfcheetah-v4",
+            "mo-halfcheetah-v5",
+            "mo-hopper-2d-v4",
+            "mo-hopper-2obj-v5",
+            "mo-walker2d-v4",
+            "mo-walker2d-v5",
+            "mo-ant-2d-v4",
+            "mo-ant-2obj-v5",
+            "mo-swimmer-v4",
+            "mo-swimmer-v5",
+        )
+    },
 }
 
 
@@ -219,13 +235,11 @@ def evaluate_front(
     """MORL-Baselines' protocol for a ``Policy`` on its MO-Gymnasium environment (the JAX
     ports are evaluated on MO-Gymnasium's originals): greedy actions, ``episodes`` per
     preference of ``preferences (W, K)``, discount ``gamma``."""
-    import jax.numpy as jnp
-
     preferences = np.asarray(preferences, np.float32)
     policy.check_preference(preferences)  # once: the steps below reuse these preferences
 
     def act(obs, w):
-        return np.asarray(jnp.argmax(policy.forward(obs, w)[0], axis=-1))
+        return np.asarray(policy.greedy(obs, w))  # (W,) or (W, A): the distribution's mode
 
     return _evaluate_on_host(act, policy.env_id, preferences, episodes, gamma, seed, progress)
 

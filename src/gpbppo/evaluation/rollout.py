@@ -1,8 +1,16 @@
-"""Batched evaluation: episodes vmapped over preferences x episodes in one compiled program."""
+"""Batched evaluation: the episodes of a preference sweep as one compiled program.
+
+``evaluate`` flattens a sweep's episodes over (preference, episode), splits them into equal
+batches of at most ``batch_size`` side by side (vmapped), and runs every batch in one jitted
+call (``lax.map`` over the batches): one host transfer in, one out, and one compile per sweep
+shape. Each episode's key is fixed by its index in the sweep, so the results are the same for
+any batch size and any split of the sweep into blocks (``first_index``).
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -12,7 +20,12 @@ from tqdm.auto import tqdm
 from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
 from gpbppo.evaluation.optimum import evaluation_episode_keys
 from gpbppo.policy import Policy
-from gpbppo.preferences import scalarize, validate_preference
+from gpbppo.preferences import SIMPLEX_TOL, scalarize, validate_preference
+
+# episodes side by side per batch. Measured on the 2-core CPU (benchmarks/eval_throughput.py
+# --batch-sizes): episodes/s rises with the batch up to about this size on both grids and is
+# flat beyond it, while the memory of one batch's activations keeps growing with it.
+DEFAULT_BATCH_SIZE = 2048
 
 
 @dataclass(frozen=True)
@@ -46,6 +59,55 @@ class EpisodeResults:
         return rows
 
 
+def batch_layout(total: int, batch_size: int) -> tuple[int, int]:
+    """``(batches, size)``: the fewest batches of at most ``batch_size`` episodes that hold
+    ``total``, all of one size (one compiled shape), padded by fewer than ``batches`` episodes.
+
+    Why equal batches: padding the last of ``ceil(total / batch_size)`` full batches wasted
+    up to a whole batch (9% of the 10,302-episode ``gather-3obj`` sweep at 1024).
+    """
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    batches = -(-total // batch_size)
+    return batches, -(-total // batches)
+
+
+@partial(jax.jit, static_argnames=("env", "horizon"))
+def _sweep(actor: Actor, env, env_params, keys: jax.Array, preferences: jax.Array, horizon: int):
+    """Summed reward vectors ``(N, B, K)`` of ``N`` batches of ``B`` episodes: ``keys (N, B,
+    ...)``, ``preferences (N, B, K)``; the batches one after another in one program."""
+
+    def batch(inputs):
+        batch_keys, batch_preferences = inputs
+        episodes = run_episodes(
+            actor,
+            env,
+            env_params,
+            Constant(batch_preferences),
+            batch_keys,
+            horizon,
+            preference_axis=0,
+        )
+        return episodes.objective_rewards
+
+    return jax.lax.map(batch, (keys, preferences))
+
+
+def _validate_preferences(prefs: np.ndarray, num_objectives: int) -> None:
+    """``validate_preference`` for every row of ``prefs (P, K)``: one vectorised check, and the
+    row-by-row one (which names what is wrong) only when it fails."""
+    prefs64 = prefs.astype(np.float64)
+    valid = (
+        prefs.shape[1] == num_objectives
+        and np.isfinite(prefs64).all()
+        and (prefs64 >= 0).all()
+        and bool((np.abs(prefs64.sum(1) - 1.0) <= SIMPLEX_TOL).all())
+    )
+    if not valid:
+        for w in prefs:
+            validate_preference(w, num_objectives)
+
+
 def evaluate(
     policy: Policy,
     preferences,
@@ -53,18 +115,19 @@ def evaluate(
     key: jax.Array,
     horizon: int | None = None,
     greedy: bool = False,
-    batch_size: int = 1024,
+    batch_size: int = DEFAULT_BATCH_SIZE,
     progress: bool = False,
     first_index: int = 0,
 ) -> EpisodeResults:
     """Run ``num_episodes`` episodes at each preference ``(P, K)``; returns per-episode results.
 
-    Episodes are flattened over (preference, episode) and evaluated ``batch_size`` at a time
-    (one compiled, vmapped program per batch shape), so memory stays bounded for large grids.
-    Episode ``e`` at preference ``p`` uses key ``fold_in(key, p * num_episodes + e)``
-    (``optimum.evaluation_episode_keys``, which also gives the optimum of these episodes):
-    results do not depend on ``batch_size``. ``first_index``: the index of ``preferences[0]``
-    in a larger sweep split into blocks, so that a block's episodes are that sweep's episodes.
+    Episodes are flattened over (preference, episode) and run in equal batches of at most
+    ``batch_size`` (``batch_layout``), all batches in one compiled call (with ``progress``, one
+    call per batch, to advance the bar). Episode ``e`` at preference ``p`` uses key
+    ``fold_in(key, p * num_episodes + e)`` (``optimum.evaluation_episode_keys``, which also
+    gives the optimum of these episodes): results do not depend on ``batch_size``.
+    ``first_index``: the index of ``preferences[0]`` in a larger sweep split into blocks, so
+    that a block's episodes are that sweep's episodes.
     """
     if not policy.env_kind.is_jax:
         raise ValueError(
@@ -72,40 +135,31 @@ def evaluate(
             "gpbppo.evaluation.mo.evaluate_front (MORL-Baselines' protocol)"
         )
     prefs = np.atleast_2d(np.asarray(preferences, np.float32))
-    for w in prefs:
-        validate_preference(w, policy.num_objectives)
+    _validate_preferences(prefs, policy.num_objectives)
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     horizon = int(policy.env_params.max_steps) if horizon is None else int(horizon)
     total = len(prefs) * num_episodes
+    batches, size = batch_layout(total, batch_size)
 
-    actor = Actor(policy.network, policy.params, greedy)
-
-    def run(keys, preferences):
-        episodes = run_episodes(
-            actor,
-            policy.env,
-            policy.env_params,
-            Constant(preferences),
-            keys,
-            horizon,
-            preference_axis=0,
-        )
-        return episodes.objective_rewards
-
-    flat_prefs = np.repeat(prefs, num_episodes, axis=0)
+    # pad to whole batches by repeating the last episode (its outcome is dropped below)
+    index = np.minimum(np.arange(batches * size), total - 1)
     episode_keys = evaluation_episode_keys(key, len(prefs), num_episodes, first_index)
     flat_keys = episode_keys.reshape(total, *episode_keys.shape[2:])
-    batch_size = min(batch_size, total)
-    outputs = []
-    with tqdm(total=total, unit="ep", disable=not progress, desc="evaluate") as bar:
-        for start in range(0, total, batch_size):
-            stop = min(start + batch_size, total)
-            index = np.arange(start, start + batch_size)  # pad to one shape: one compile
-            index = np.minimum(index, total - 1)
-            out = run(flat_keys[index], jnp.asarray(flat_prefs[index]))
-            outputs.append(np.asarray(out)[: stop - start])
-            bar.update(stop - start)
-    rewards = np.concatenate(outputs).reshape(len(prefs), num_episodes, -1)
+    keys = flat_keys[index].reshape(batches, size, *flat_keys.shape[1:])
+    batch_prefs = jnp.asarray(prefs[index // num_episodes].reshape(batches, size, -1))
+
+    actor = Actor(policy.network, policy.params, greedy)
+    sweep = partial(_sweep, actor, policy.env, policy.env_params, horizon=horizon)
+    if progress:
+        outputs = []
+        with tqdm(total=total, unit="ep", desc="evaluate") as bar:
+            for i in range(batches):
+                outputs.append(np.asarray(sweep(keys[i : i + 1], batch_prefs[i : i + 1])))
+                bar.update(min(size, total - i * size))
+        out = np.concatenate(outputs)
+    else:
+        out = np.asarray(sweep(keys, batch_prefs))
+    rewards = out.reshape(batches * size, -1)[:total].reshape(len(prefs), num_episodes, -1)
     returns = scalarize(rewards, prefs[:, None, :])  # (P, E)
     return EpisodeResults(preferences=prefs, returns=returns, objective_rewards=rewards)

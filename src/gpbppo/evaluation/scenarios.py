@@ -22,8 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.envs.gathering import EnvParams, GatheringEnv
-from gpbppo.envs.gathering.layouts import REGION_PREFERENCES
-from gpbppo.envs.registry import VERSION, canonical_id
+from gpbppo.envs.registry import region_preferences_of
 from gpbppo.evaluation.episodes import Actor, Constant, Schedule, run_episodes, simulate
 from gpbppo.networks import ActorCritic
 from gpbppo.preferences import SIMPLEX_TOL, scalarize
@@ -95,14 +94,12 @@ def time_shift_rewards(
 
 # ---------------------------------------------------------------------------- region shift
 def region_preferences(env_id: str) -> np.ndarray:
-    """The thesis' region preferences ``(R, K)`` float32 of a registered gathering environment
-    (region ``r`` favours objective ``r``, ``envs.gathering.layouts.REGION_PREFERENCES``)."""
-    name = canonical_id(env_id).removesuffix(f"-{VERSION}")
-    if name not in REGION_PREFERENCES:
-        raise ValueError(
-            f"{env_id} has no preset region preferences; pass region_preferences (R, K)"
-        )
-    return np.asarray(REGION_PREFERENCES[name], np.float32)
+    """The region preferences ``(R, K)`` float32 of a gathering environment: the thesis' for
+    the presets (region ``r`` favours objective ``r``, ``envs.gathering.layouts.
+    REGION_PREFERENCES``), a variant's from its file (``region_preferences``; uniform for a
+    variant with one region); ``ValueError`` for a variant with regions but none given
+    (``registry.region_preferences_of``)."""
+    return np.asarray(region_preferences_of(env_id), np.float32)
 
 
 def validate_region_preferences(preferences, region_map, num_objectives: int) -> np.ndarray:

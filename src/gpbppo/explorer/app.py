@@ -10,12 +10,15 @@ Routes:
   ``region-shift`` (``{"lookahead", "rollouts", "start", "seed"}``).
 
 Every request is validated: a bad preference or field is a 422 whose ``detail`` says what is
-wrong, an unknown scenario a 404, a body over ``MAX_BODY_BYTES`` a 413.
+wrong, an unknown scenario a 404, a body over ``MAX_BODY_BYTES`` a 413 (counted while the body
+is read, chunked or not, so an oversized body is never held whole), and a body that is not
+JSON, nests deeper than ``MAX_BODY_DEPTH`` or holds an integer of more than
+``MAX_INTEGER_DIGITS`` digits a 400: no request is a 500.
 """
 
 from __future__ import annotations
 
-import json
+import csv
 import threading
 from pathlib import Path
 
@@ -28,6 +31,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.concurrency import run_in_threadpool
 
+from gpbppo.bounded_io import FileFormatError, parse_json
 from gpbppo.envs.registry import spec_of
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.evaluation.scenarios import LOOKAHEADS, region_preferences
@@ -39,7 +43,10 @@ from gpbppo.results_io import columns, read_csv
 
 STATIC = Path(__file__).parent / "static"
 MAX_BODY_BYTES = 16_384
+MAX_BODY_DEPTH = 8  # a time-shift sequence is the deepest body: {"sequence": [[...]]}
+MAX_INTEGER_DIGITS = 12  # a seed is at most 10 digits (MAX_SEED)
 MAX_SEED = 2**31 - 1
+MAX_FRONT_BYTES = 64 << 20  # a front.csv of the 3-objective 0.01 grid is about 1 MB
 
 
 class _Request(BaseModel):
@@ -77,15 +84,51 @@ def _message(err: ValidationError | RequestValidationError) -> str:
     return "; ".join(parts)
 
 
-def load_front(path: Path) -> dict:
-    """Preferences and objectives of a ``front.csv`` written by ``gpbppo eval front``."""
-    rows = read_csv(path)
+class FrontFileError(FileFormatError):
+    """A ``--front`` file that is not a front of this run (unreadable, malformed, another K)."""
+
+
+def load_front(path: Path, num_objectives: int) -> dict:
+    """Preferences and objectives of a ``front.csv`` written by ``gpbppo eval front``, checked
+    to be a front of a ``num_objectives``-objective run: ``preference_i`` and ``objective_i``
+    columns for ``i < num_objectives``, finite numbers, preferences on the simplex;
+    ``FrontFileError`` naming the file and the problem otherwise."""
+    path = Path(path)
+    where = f"--front {path}"
+    try:
+        if path.stat().st_size > MAX_FRONT_BYTES:
+            raise FrontFileError(f"{where} is over the {MAX_FRONT_BYTES >> 20} MiB limit")
+        rows = read_csv(path)
+    except FileNotFoundError:
+        raise FrontFileError(f"{where} does not exist") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise FrontFileError(f"{where} cannot be read as CSV ({err})") from err
     if not rows:
-        raise ValueError(f"{path} has no rows")
-    return {
-        "preferences": columns(rows, "preference").tolist(),
-        "objectives": columns(rows, "objective").tolist(),
-    }
+        raise FrontFileError(f"{where} has no rows (expected `gpbppo eval front`'s front.csv)")
+    names = [
+        f"{prefix}_{i}" for prefix in ("preference", "objective") for i in range(num_objectives)
+    ]
+    missing = [name for name in names if name not in rows[0]]
+    if missing:
+        raise FrontFileError(
+            f"{where} lacks the column(s) {', '.join(missing)} of a {num_objectives}-objective "
+            "front (expected `gpbppo eval front`'s front.csv of this run)"
+        )
+    preferences = columns(rows, "preference")
+    objectives = columns(rows, "objective")
+    if preferences.shape[1] != num_objectives or objectives.shape[1] != num_objectives:
+        raise FrontFileError(
+            f"{where} is a front of {max(preferences.shape[1], objectives.shape[1])} "
+            f"objectives; this run has {num_objectives}"
+        )
+    for i, row in enumerate(preferences):
+        try:
+            validate_preference(row, num_objectives, name=f"row {i + 1}'s preference")
+        except ValueError as err:
+            raise FrontFileError(f"{where}: {err}") from None
+    if not np.isfinite(objectives).all():
+        raise FrontFileError(f"{where} holds objective values that are not finite numbers")
+    return {"preferences": preferences.tolist(), "objectives": objectives.tolist()}
 
 
 def measure_front(policy: Policy, episodes_per_point: int = 20, seed: int = 0) -> dict:
@@ -103,7 +146,7 @@ def measure_front(policy: Policy, episodes_per_point: int = 20, seed: int = 0) -
 def create_app(policy: Policy, run: str, front_file: str | Path | None = None) -> FastAPI:
     """The app for ``policy``; the front comes from ``front_file`` or is measured once."""
     if front_file is not None:
-        front = load_front(Path(front_file))
+        front = load_front(Path(front_file), policy.num_objectives)
         front["source"] = f"front results {front_file}"
     else:
         front = measure_front(policy)
@@ -158,17 +201,25 @@ def create_app(policy: Policy, run: str, front_file: str | Path | None = None) -
                 {"detail": f"unknown scenario {scenario!r}; one of {', '.join(SCENARIOS)}"},
                 status_code=404,
             )
-        declared = request.headers.get("content-length")
-        if declared is not None and declared.isdigit() and int(declared) > MAX_BODY_BYTES:
-            return _too_large(int(declared))
-        body = await request.body()
-        if len(body) > MAX_BODY_BYTES:
-            return _too_large(len(body))
+        declared = request.headers.get("content-length", "")
+        if declared.isdigit() and len(declared) < 20 and int(declared) > MAX_BODY_BYTES:
+            return _too_large(f"{int(declared)} bytes")
+        body = bytearray()
+        async for chunk in request.stream():  # counted as it arrives, chunked bodies too
+            body += chunk
+            if len(body) > MAX_BODY_BYTES:
+                return _too_large(f"more than {MAX_BODY_BYTES} bytes")
         try:
-            data = json.loads(body or b"{}")
+            data = parse_json(
+                bytes(body) or b"{}",
+                "body",
+                max_depth=MAX_BODY_DEPTH,
+                max_digits=MAX_INTEGER_DIGITS,
+            )
+        except FileFormatError as err:  # not JSON, too deep, a huge integer
+            return JSONResponse({"detail": str(err)}, status_code=400)
+        try:
             req = SCENARIOS[scenario].model_validate(data)
-        except json.JSONDecodeError as err:
-            return JSONResponse({"detail": f"body is not JSON ({err.msg})"}, status_code=422)
         except ValidationError as err:
             return JSONResponse({"detail": _message(err)}, status_code=422)
 
@@ -185,9 +236,9 @@ def create_app(policy: Policy, run: str, front_file: str | Path | None = None) -
     return app
 
 
-def _too_large(size: int) -> JSONResponse:
+def _too_large(size: str) -> JSONResponse:
     return JSONResponse(
-        {"detail": f"request body of {size} bytes is over the {MAX_BODY_BYTES}-byte limit"},
+        {"detail": f"request body of {size} is over the {MAX_BODY_BYTES}-byte limit"},
         status_code=413,
     )
 

@@ -5,7 +5,9 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from gpbppo.envs.registry import ROLLOUTS
+from gpbppo.envs.registry import ROLLOUTS, portable_env_id, resolve_env_id
+from gpbppo.mixed_precision import PRECISIONS, check_precision
+from gpbppo.networks import check_preference_input
 from gpbppo.preferences import validate_preference, validate_sampling
 
 VALUE_LOSSES = ("vector", "scalar")
@@ -34,7 +36,10 @@ class PPOConfig:
     run.json and checkpoints; fields set explicitly may differ from the preset's values."""
     env_id: str = "gather-2obj"
     """Environment id: gather-2obj, gather-3obj, deep-sea-treasure-v0, resource-gathering-v0
-    (JAX, ``gpbppo.make``), or any other MO-Gymnasium id such as four-room-v0 (see ``rollout``)."""
+    (JAX, ``gpbppo.make``), any other MO-Gymnasium id such as four-room-v0 (see ``rollout``),
+    or a gathering variant: a .toml/.json file (docs/variants.md), a registered variant's name,
+    or in Python a ``GatheringSpec``, ``Variant`` or dict; the config holds the variant's name
+    and ``to_dict`` its whole definition (so run.json and checkpoints reload without the file)."""
     rollout: str = "auto"
     """Where the rollout runs: "jax" (compiled with the update; the library's environments),
     "host" (MO-Gymnasium vector environments stepped in Python, feeding the same learner), or
@@ -79,6 +84,10 @@ class PPOConfig:
     """Divide reward vectors by a running std of the discounted scalarised return."""
     normalize_advantages: bool = True
     """Normalise the scalarised advantages of each minibatch to zero mean and unit std."""
+    preference_input: str = "planes"
+    """How the preference enters the grid network besides the heads' concatenation: "planes"
+    (the thesis' K constant input planes), "weighted" (also a plane of each cell's item value
+    w . items) or "film" (also FiLM of every conv and the dense trunk by w)."""
     observe_time: bool = False
     """Gathering grids: observe the time to go as one more input plane and treat the horizon as
     terminal (no bootstrap). The thesis does neither, which makes its objective an infinite-
@@ -91,6 +100,26 @@ class PPOConfig:
     """Hidden width of the actor and critic heads (2 dense layers each)."""
     mlp_features: tuple[int, ...] = (128, 128)
     """Dense trunk widths for vector observations (MO-Gymnasium environments)."""
+    precision: str = "float32"
+    """The network's matmuls and convolutions: "float32", or "bf16" (bf16 operands, fp32
+    accumulation; parameters, optimiser state, losses and GAE stay float32)."""
+    squash_actions: bool = False
+    """Continuous actions (a ``Box`` action space): pass the Gaussian's samples through tanh,
+    with the log-probability's change of variables (actions in (-1, 1), then clipped to the
+    space's bounds). Off: the raw Gaussian sample, clipped to the bounds by the environment."""
+    log_std_init: float = 0.0
+    """Continuous actions: the Gaussian's initial log standard deviation."""
+    state_dependent_std: bool = False
+    """Continuous actions: the log-std is an output of the actor head (clipped to [-5, 2]),
+    not one learned vector shared by every state."""
+    normalize_observations: bool = False
+    """Vector observations: standardise them by a running mean and variance (kept with the
+    parameters, so checkpoints and evaluation use the same), clipped to [-10, 10]."""
+
+    def __post_init__(self):
+        # a variant (file, spec, dict) becomes its registered name: the string every caller
+        # and log line takes (registry.resolve_env_id); an id stays as it is
+        object.__setattr__(self, "env_id", resolve_env_id(self.env_id))
 
     # ---------------------------------------------------------------- derived
     @property
@@ -162,6 +191,7 @@ class PPOConfig:
 
         get_preset(self.preset)  # ValueError naming the known presets
         validate_sampling(self.sampling, "config.sampling")
+        check_preference_input(self.preference_input, "config.preference_input")
         if self.value_loss not in VALUE_LOSSES:
             raise ValueError(
                 f"config.value_loss must be one of {', '.join(VALUE_LOSSES)}, "
@@ -181,13 +211,18 @@ class PPOConfig:
             raise ValueError(
                 f"config.conv_features must be positive integers, got {self.conv_features!r}"
             )
+        check_precision(self.precision, name="config.precision")
         if self.preference is not None:
             validate_preference(self.preference, num_objectives, name="config.preference")
         return self
 
     # ---------------------------------------------------------- serialisation
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The fields as JSON-ready values; a variant's ``env_id`` as its whole definition
+        (``registry.portable_env_id``), which ``from_dict`` reads back in any process."""
+        data = dataclasses.asdict(self)
+        data["env_id"] = portable_env_id(self.env_id)
+        return data
 
     @classmethod
     def from_dict(cls, data: dict) -> PPOConfig:
@@ -202,4 +237,4 @@ class PPOConfig:
         return cls(**data)
 
 
-__all__ = ["FIXED", "POSITIVE_INTS", "PPOConfig", "SAMPLED", "VALUE_LOSSES"]
+__all__ = ["FIXED", "POSITIVE_INTS", "PPOConfig", "PRECISIONS", "SAMPLED", "VALUE_LOSSES"]

@@ -27,7 +27,14 @@ import optax
 
 from gpbppo.envs.kinds import JAX
 from gpbppo.envs.registry import env_kind, load_env
-from gpbppo.networks import ActorCritic, MLPActorCritic, init_params, make_network
+from gpbppo.networks import (
+    ActorCritic,
+    MLPActorCritic,
+    action_distribution,
+    init_params,
+    make_network,
+    update_observation_stats,
+)
 from gpbppo.ppo.config import FIXED, PPOConfig
 from gpbppo.ppo.losses import clipped_surrogate, gae, normalize, scalarize
 from gpbppo.preferences import make_sampler, validate_preference
@@ -75,7 +82,7 @@ class Transition:
     """One rollout step of every env: the stored tuple (s, a, r_vec, w, done) plus PPO extras."""
 
     obs: jax.Array  # (N, *observation_shape)
-    action: jax.Array  # (N,)
+    action: jax.Array  # (N,) int32, or (N, A) float32 for continuous actions
     log_prob: jax.Array  # (N,)
     value: jax.Array  # (N, K)
     reward: jax.Array  # (N, K)
@@ -222,18 +229,35 @@ class PPO:
 
     # ----------------------------------------------------------------- init
     def init(self, key: jax.Array, preference=None) -> RunnerState:
-        """A fresh run. ``preference`` overrides standard PPO's fixed preference."""
+        """A fresh run. ``preference`` overrides standard PPO's fixed preference.
+
+        One compiled program (``_init``), the same values as op by op. Why: run op by op, the
+        env resets, the preference sampler and the optimiser state were dozens of small
+        programs compiled again in every process (7 s of a warm-cache ``gpbppo train`` start
+        on the loaded 2-core machine); one program loads from the persistent cache."""
+        # an override is checked here, on the host; the program gets the rows it makes
+        preferences = None if preference is None else self.initial_preferences(None, preference)
+        return self._init(key, preferences)
+
+    @cached_property
+    def _init(self):
+        return jax.jit(self._fresh_runner)
+
+    def _fresh_runner(self, key: jax.Array, preferences: jax.Array | None) -> RunnerState:
+        """``init``'s traced body; ``preferences (num_envs, K)``, or None: the config's own."""
         c, k = self.config, self.env.num_objectives
         key, net_key, reset_key, pref_key = jax.random.split(key, 4)
         params = init_params(self.network, net_key, self.env.observation_shape)
         obs, env_state = self.init_envs(reset_key)
         zeros = jnp.zeros((c.num_envs,), jnp.float32)
+        if preferences is None:
+            preferences = self.initial_preferences(pref_key)
         return RunnerState(
             params=params,
             opt_state=self.optimizer.init(params),
             env_state=env_state,
             obs=obs,
-            preference=self.initial_preferences(pref_key, preference),
+            preference=preferences,
             episodes_since_resample=jnp.zeros((c.num_envs,), jnp.int32),
             episode_return=zeros,
             episode_rewards=jnp.zeros((c.num_envs, k), jnp.float32),
@@ -262,14 +286,12 @@ class PPO:
     def policy_step(
         self, params: dict, obs: jax.Array, preference: jax.Array, key: jax.Array
     ) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """Sample actions for a batch of observations: ``(action (N,), log_prob (N,), value
-        (N, K))``."""
-        logits, value = self.network.apply(params, obs, preference)
-        action = jax.random.categorical(key, logits)
-        log_prob = jnp.take_along_axis(
-            jax.nn.log_softmax(logits), action[:, None], axis=-1
-        ).squeeze(-1)
-        return action, log_prob, value
+        """Sample actions for a batch of observations: ``(action (N,) or (N, A), log_prob
+        (N,), value (N, K))``, from the network's action distribution (``distributions``)."""
+        dist_params, value = self.network.apply(params, obs, preference)
+        dist = action_distribution(self.network, dist_params)
+        action = dist.sample(key)
+        return action, dist.log_prob(action), value
 
     def record(
         self,
@@ -377,9 +399,9 @@ class PPO:
     # --------------------------------------------------------------- losses
     def loss(self, params: dict, batch: Minibatch) -> tuple[jax.Array, dict]:
         c = self.config
-        logits, values = self.network.apply(params, batch.obs, batch.preference)
-        log_probs = jax.nn.log_softmax(logits)
-        log_prob = jnp.take_along_axis(log_probs, batch.action[:, None], axis=-1).squeeze(-1)
+        dist_params, values = self.network.apply(params, batch.obs, batch.preference)
+        dist = action_distribution(self.network, dist_params)
+        log_prob = dist.log_prob(batch.action)
         advantage = normalize(batch.advantage) if c.normalize_advantages else batch.advantage
         policy_loss, clipfrac = clipped_surrogate(log_prob, batch.log_prob, advantage, c.clip_eps)
         if c.value_loss == "vector":
@@ -389,7 +411,7 @@ class PPO:
                 (scalarize(values, batch.preference) - scalarize(batch.target, batch.preference))
                 ** 2
             )
-        entropy = -jnp.mean(jnp.sum(jnp.exp(log_probs) * log_probs, axis=-1))
+        entropy = jnp.mean(dist.entropy())
         total = policy_loss + c.vf_coef * value_loss - c.ent_coef * entropy
         log_ratio = log_prob - batch.log_prob
         approx_kl = jnp.mean(jnp.exp(log_ratio) - 1.0 - log_ratio)
@@ -454,7 +476,12 @@ class PPO:
         return runner.replace(reward_stats=reward_stats), batch, metrics
 
     def learn(self, runner: RunnerState, batch: Minibatch) -> tuple[RunnerState, dict]:
-        """``num_epochs`` epochs of minibatch steps on ``batch``; the loss metrics."""
+        """``num_epochs`` epochs of minibatch steps on ``batch``; the loss metrics.
+
+        With ``normalize_observations`` the observation statistics (in the parameters, not
+        trained) take in the batch's observations after the epochs: the rollout, GAE and the
+        epochs all standardise with the same statistics, so the first epoch's probability
+        ratios start at 1."""
         c = self.config
 
         def epoch(carry, key):
@@ -471,6 +498,8 @@ class PPO:
         )
         metrics = {name: value.mean() for name, value in info.items()}
         metrics["charts/learning_rate"] = self.learning_rate(runner.update)
+        if c.normalize_observations:
+            params = update_observation_stats(params, batch.obs)
         runner = runner.replace(
             params=params, opt_state=opt_state, key=key, update=runner.update + 1
         )

@@ -16,6 +16,7 @@ import numpy as np
 
 from gpbppo.checkpoint import checkpoint_name
 from gpbppo.evaluation.rollout import EpisodeResults, evaluate
+from gpbppo.files import atomic_write_bytes
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.scale.runner import Task, run_tasks
 
@@ -61,10 +62,13 @@ def evaluate_block_task(
     results = evaluate(
         policy, np.asarray(preferences), episodes, jax.random.PRNGKey(seed), first_index=first
     )
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(out).with_suffix(".tmp.npz")
-    np.savez(tmp, returns=results.returns, objective_rewards=results.objective_rewards)
-    tmp.replace(out)  # the block is done only once its file is whole
+    # atomic (then the folder fsynced): the block is done only once its file is whole
+    atomic_write_bytes(
+        Path(out),
+        lambda handle: np.savez(
+            handle, returns=results.returns, objective_rewards=results.objective_rewards
+        ),
+    )
     return out
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 WALL, FREE, AGENT = "#", ".", "A"
+VERSION = "v0"  # of the presets' ids: ``gather-2obj-v0`` (the bare name is its alias)
 
 
 def _rows(text: str | list[str]) -> list[str]:

@@ -1,10 +1,18 @@
-"""Host-side rendering of gathering states: text for terminals, RGB arrays for images/GIFs."""
+"""Host-side rendering of gathering states: text for terminals, RGB arrays for images/GIFs.
+
+The functions read ``state.items``, ``state.agent_pos``, ``params.walls`` and
+``params.region_map`` as arrays, so JAX's ``EnvState``/``EnvParams`` and the NumPy twin's
+plain arrays render alike; no JAX is imported (the Gymnasium face renders with it).
+"""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from gpbppo.envs.gathering.types import EnvParams, EnvState
+if TYPE_CHECKING:
+    from gpbppo.envs.gathering.types import EnvParams, EnvState
 
 # one colour per objective (up to 9), then wall / free / agent colours
 OBJECTIVE_COLOURS = np.array(

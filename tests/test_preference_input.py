@@ -1,0 +1,99 @@
+"""How the preference enters the grid network (``PPOConfig.preference_input``): the thesis'
+constant planes, a plane of item values, or FiLM."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gpbppo.envs.registry import make
+from gpbppo.networks import init_params, item_values, layer_names, make_network
+from gpbppo.ppo import PPOConfig
+
+SMALL = dict(conv_features=(8, 8), trunk_features=16, head_features=16)
+
+
+def _network(preference_input, env_id="gather-2obj"):
+    env, params = make(env_id)
+    config = PPOConfig(env_id=env_id, preference_input=preference_input, **SMALL)
+    network = make_network(config, env)
+    obs, _ = env.reset(jax.random.PRNGKey(3), params)
+    return env, network, obs
+
+
+def test_item_values_plane_is_the_scalarised_item_of_each_cell():
+    env, _, obs = _network("weighted", "gather-3obj")
+    w = jnp.array([0.2, 0.5, 0.3])
+    plane = np.asarray(item_values(obs, w, env.item_channels))[..., 0]
+    items = np.asarray(obs[..., 2:5])  # one plane per objective
+    expected = (items * np.asarray(w)).sum(-1)
+    np.testing.assert_allclose(plane, expected, rtol=1e-6)
+    values = np.unique(plane)
+    assert np.isclose(values[:, None], [0.0, 0.2, 0.5, 0.3], atol=1e-6).any(1).all()
+
+
+def test_weighted_network_sees_one_more_input_plane():
+    env, network, obs = _network("weighted")
+    params = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    kernel = params["params"]["Conv3x3_0"]["kernel"]
+    assert kernel.shape[2] == env.observation_shape[-1] + env.num_objectives + 1
+    # the value plane makes the output depend on how w weighs the items, not only on w's planes
+    logits, values = network.apply(params, obs[None], jnp.array([[0.9, 0.1]]))
+    assert logits.shape == (1, 8) and values.shape == (1, 2)
+
+
+def test_film_starts_as_the_thesis_network_and_keeps_its_layer_names():
+    env, planes, obs = _network("planes")
+    _, film, _ = _network("film")
+    key = jax.random.PRNGKey(0)
+    base = init_params(planes, key, env.observation_shape)
+    modulated = init_params(film, key, env.observation_shape)
+    film_layers = {name for name in modulated["params"] if name.startswith("film_")}
+    assert film_layers == {"film_conv_0", "film_conv_1", "film_trunk"}
+    # the other layers: the same names, shapes and initial values as the thesis' network
+    shared = {k: v for k, v in modulated["params"].items() if k not in film_layers}
+    assert jax.tree.map(np.shape, shared) == jax.tree.map(np.shape, base["params"])
+    for name in layer_names(film).values():
+        np.testing.assert_array_equal(shared[name]["kernel"], base["params"][name]["kernel"])
+    w = jnp.array([[0.3, 0.7]])
+    # zero-initialised FiLM is the identity
+    np.testing.assert_allclose(
+        film.apply(modulated, obs[None], w)[0], planes.apply(base, obs[None], w)[0], atol=1e-6
+    )
+
+
+def test_film_gradient_reaches_the_modulation():
+    env, film, obs = _network("film")
+    params = init_params(film, jax.random.PRNGKey(0), env.observation_shape)
+
+    def loss(p):
+        logits, values = film.apply(p, obs[None], jnp.array([[0.6, 0.4]]))
+        return logits.sum() + values.sum()
+
+    grads = jax.grad(loss)(params)["params"]
+    assert float(jnp.abs(grads["film_trunk"]["kernel"]).sum()) > 0
+
+
+def test_thesis_default_is_planes_and_bad_values_are_refused():
+    assert PPOConfig().preference_input == "planes"
+    with pytest.raises(ValueError, match="preference_input must be one of planes, weighted"):
+        PPOConfig(preference_input="gated").validate()
+
+
+@pytest.mark.parametrize("preference_input", ["weighted", "film"])
+def test_each_input_trains_and_reloads(preference_input, tmp_path):
+    from conftest import TINY
+
+    from gpbppo.policy import load_policy
+    from gpbppo.training import train
+
+    config = PPOConfig(**{**TINY, "preference_input": preference_input, "total_steps": 512})
+    policy = train(config, seed=0, out=tmp_path / "run", progress=False)
+    loaded = load_policy(tmp_path / "run")
+    assert loaded.network.preference_input == preference_input
+    obs, _ = policy.env.reset(jax.random.PRNGKey(0), policy.env_params)
+    w = jnp.array([[1.0, 0.0]])
+    np.testing.assert_array_equal(
+        loaded.network.apply(loaded.params, obs[None], w)[0],
+        policy.network.apply(policy.params, obs[None], w)[0],
+    )
