@@ -17,6 +17,12 @@ ENV_ID = "gpbppo/gather-2obj-v0"
 
 
 @pytest.fixture(autouse=True)
+def in_tmp_path(tmp_path, monkeypatch):
+    # PCN saves its model under ./weights: keep it in the test's own directory
+    monkeypatch.chdir(tmp_path)
+
+
+@pytest.fixture(autouse=True)
 def one_torch_thread():
     # on the busy 2-core machine torch's default threads run many times slower
     threads = torch.get_num_threads()
