@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import tokenize
 import zipfile
 import zlib
 from collections.abc import Iterator, Mapping
@@ -128,7 +129,7 @@ class NpzArchive(Mapping):
                 else:
                     raise ValueError(f"unknown .npy version {version}")
                 offset = handle.tell()
-        except (*_READ_ERRORS, SyntaxError) as err:
+        except _READ_ERRORS as err:
             raise self.error(f"has a corrupt member {name!r} ({err})") from err
         shape, _, dtype = header
         if dtype.hasobject or dtype.kind not in self.kinds:
@@ -175,9 +176,12 @@ class NpzArchive(Mapping):
 
 
 # what reading a damaged member raises: zipfile's CRC check (BadZipFile), zlib on corrupt
-# deflate data, numpy on a short or malformed header, zipfile on an unsupported compression
-# (NotImplementedError) or an encrypted entry (RuntimeError)
+# deflate data, numpy on a short or malformed header (ValueError, or SyntaxError and
+# tokenize's TokenError from parsing its Python-literal text), zipfile on an unsupported
+# compression (NotImplementedError) or an encrypted entry (RuntimeError)
 _READ_ERRORS = (
+    SyntaxError,
+    tokenize.TokenError,
     OSError,
     ValueError,
     EOFError,

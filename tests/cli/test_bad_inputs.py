@@ -554,3 +554,42 @@ if __name__ == "__main__":  # the table for the closing note
     with tempfile.TemporaryDirectory() as root:
         print(table(make_files(Path(root))))
         sys.exit(0)
+
+
+@pytest.mark.parametrize("many", ["train_seeds", "train_many"])
+def test_stacked_training_takes_each_run_directory_lock(many, tmp_path):
+    """``train_seeds`` / ``train_many`` are refused, before any work, when another process
+    trains one of their run directories (the message names its PID)."""
+    import subprocess
+
+    from gpbppo import training
+    from gpbppo.files import RunLocked
+
+    held = tmp_path / "b"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from gpbppo.files import run_lock\n"
+            "with run_lock(sys.argv[1]):\n"
+            "    print('held', flush=True)\n"
+            "    time.sleep(120)\n",
+            str(held),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        config = PPOConfig(**TINY_NET)
+        outs = [tmp_path / "a", held]
+        with pytest.raises(RunLocked, match=f"PID {holder.pid}"):
+            if many == "train_seeds":
+                training.train_seeds(config, [0, 1], outs, progress=False)
+            else:
+                training.train_many(config, [(1.0, 0.0), (0.0, 1.0)], 0, outs, progress=False)
+        assert not (tmp_path / "a" / "checkpoints").exists()  # refused before any work
+    finally:
+        holder.kill()
+        holder.wait()

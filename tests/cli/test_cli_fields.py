@@ -3,6 +3,7 @@
 
 import argparse
 import dataclasses
+import re
 import typing
 
 import pytest
@@ -106,6 +107,30 @@ def test_bad_values_name_field_value_and_type(name, text, expected):
     message = str(err.value)
     assert message.startswith(f"--set {name}: expected {expected}")
     assert message.endswith(f", got {text!r}") and "\n" not in message
+
+
+@pytest.mark.parametrize(
+    "name, text, message",
+    [
+        ("num_envs", "1e20", "at most 4,096 (a memory guard), got '1e20'"),
+        ("trunk_features", "2e8", "at most 8,192 (a memory guard)"),
+        ("resample_every", "9223372036854775808", "at most 2,147,483,647"),
+        ("conv_features", "[8,4096]", "each entry at most 1,024"),
+        ("mlp_features", "x".join(["8"] * 17), "of at most 16 entries"),
+        ("max_grad_norm", "0", "expected a finite number > 0, got '0'"),
+        ("learning_rate", "-1e-3", "expected a finite number > 0"),
+        ("learning_rate", "1e400", "expected a finite number > 0"),
+    ],
+)
+def test_limits_and_degenerate_values_are_refused(name, text, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        parse_value(name, text)
+
+
+def test_the_limits_admit_the_thesis_and_mujoco_settings():
+    for name, text in [("num_envs", "4096"), ("num_steps", "1024"), ("trunk_features", "8192")]:
+        assert parse_value(name, text) == int(text)
+    assert parse_value("mlp_features", "[256,256]") == (256, 256)
 
 
 def test_overrides_and_their_refusals():

@@ -39,7 +39,7 @@ from gpbppo.explorer import episodes
 from gpbppo.policy import Policy
 from gpbppo.preferences import SELECTED_PREFERENCES, simplex_grid, validate_preference
 from gpbppo.reference import ceiling
-from gpbppo.results_io import columns, read_csv
+from gpbppo.results_io import read_csv
 
 STATIC = Path(__file__).parent / "static"
 MAX_BODY_BYTES = 16_384
@@ -114,20 +114,37 @@ def load_front(path: Path, num_objectives: int) -> dict:
             f"{where} lacks the column(s) {', '.join(missing)} of a {num_objectives}-objective "
             "front (expected `gpbppo eval front`'s front.csv of this run)"
         )
-    preferences = columns(rows, "preference")
-    objectives = columns(rows, "objective")
-    if preferences.shape[1] != num_objectives or objectives.shape[1] != num_objectives:
-        raise FrontFileError(
-            f"{where} is a front of {max(preferences.shape[1], objectives.shape[1])} "
-            f"objectives; this run has {num_objectives}"
+    more = f"preference_{num_objectives}"
+    if more in rows[0] or f"objective_{num_objectives}" in rows[0]:
+        found = sum(
+            1 for name in rows[0] if isinstance(name, str) and name.startswith("preference_")
         )
+        raise FrontFileError(
+            f"{where} is a front of {found} objectives; this run has {num_objectives}"
+        )
+
+    def number(row: dict, name: str, index: int) -> float:
+        value = row.get(name)  # read_csv parsed numbers to floats; anything else is not one
+        if not isinstance(value, float) or not np.isfinite(value):
+            raise FrontFileError(
+                f"{where}: row {index + 1}'s {name} is {value!r}, not a finite number"
+            )
+        return value
+
+    preferences, objectives = (
+        np.array(
+            [
+                [number(row, f"{prefix}_{k}", i) for k in range(num_objectives)]
+                for i, row in enumerate(rows)
+            ]
+        )
+        for prefix in ("preference", "objective")
+    )
     for i, row in enumerate(preferences):
         try:
             validate_preference(row, num_objectives, name=f"row {i + 1}'s preference")
         except ValueError as err:
             raise FrontFileError(f"{where}: {err}") from None
-    if not np.isfinite(objectives).all():
-        raise FrontFileError(f"{where} holds objective values that are not finite numbers")
     return {"preferences": preferences.tolist(), "objectives": objectives.tolist()}
 
 
