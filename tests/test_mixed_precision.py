@@ -3,8 +3,6 @@ float32 ones within bf16's tolerance (forward, gradients, under jit in lax.scan 
 the float32 network is bit-identical to the network as it was before ``precision`` existed,
 the config field is validated, a bf16 run trains, and checkpoints load across precisions."""
 
-import json
-
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -13,7 +11,7 @@ import pytest
 from conftest import TINY
 
 from gpbppo import mixed_precision
-from gpbppo.checkpoint import read_checkpoint, unflatten_named
+from gpbppo.checkpoint import read_checkpoint, save_checkpoint, unflatten_named
 from gpbppo.networks import (
     ActorCritic,
     Conv3x3,
@@ -25,7 +23,7 @@ from gpbppo.networks import (
 from gpbppo.policy import load_policy
 from gpbppo.ppo import PPO, PPOConfig
 from gpbppo.ppo.config import PRECISIONS
-from gpbppo.training import train
+from gpbppo.training import run_meta
 
 # bf16 keeps 8 bits of mantissa: each operand is rounded by up to 2^-9 relative, and a
 # product of two rounded operands, summed in fp32, lands within ~1% of the fp32 result
@@ -252,33 +250,43 @@ def test_unknown_precisions_are_refused():
     assert PPOConfig.from_dict({**old, "precision": "bf16"}).validate().precision == "bf16"
 
 
-def test_a_bf16_run_trains_and_its_checkpoint_loads_in_either_precision(tmp_path):
-    # two updates of one epoch; two convs, since the first stays float32
-    tiny = {**TINY, "total_steps": 128, "num_epochs": 1, "conv_features": (8, 8)}
-    config = PPOConfig(**tiny, precision="bf16")
-    trained = train(config, seed=1, out=tmp_path, chunk_updates=1, progress=False)
-    assert trained.network.precision == "bf16"
-    rows = (tmp_path / "metrics.jsonl").read_text().splitlines()
-    assert len(rows) == config.num_updates
-    for row in map(json.loads, rows):
-        for name in ("losses/policy_loss", "losses/value_loss", "losses/entropy"):
-            assert np.isfinite(row[name]), (name, row)
-    # the parameters moved, and stayed float32
-    initial = PPO.create(config).init(jax.random.PRNGKey(1)).params
-    assert all(p.dtype == jnp.float32 for p in jax.tree.leaves(trained.params))
-    assert not _equal(initial, trained.params)
+# two updates of one epoch; two convs, since the first stays float32
+BF16_TINY = {**TINY, "total_steps": 128, "num_epochs": 1, "conv_features": (8, 8)}
 
-    loaded = load_policy(tmp_path)  # the run's own precision
+
+def test_a_bf16_run_trains_with_finite_losses_and_float32_parameters():
+    ppo = PPO.create(PPOConfig(**BF16_TINY, precision="bf16"))
+    assert ppo.network.precision == "bf16"
+    initial = ppo.init(jax.random.PRNGKey(1))
+    runner, metrics = ppo.run(initial, ppo.config.num_updates)
+    for name in ("losses/policy_loss", "losses/value_loss", "losses/entropy"):
+        assert np.all(np.isfinite(np.asarray(metrics[name]))), name
+    assert all(p.dtype == jnp.float32 for p in jax.tree.leaves(runner.params))
+    # nothing of the state is kept in bf16 (optimiser moments, reward statistics, ...)
+    assert not any(x.dtype == jnp.bfloat16 for x in jax.tree.leaves(runner))
+    assert not _equal(initial.params, runner.params)  # it learned something
+
+
+def test_a_checkpoint_loads_in_its_own_precision_and_in_the_other(tmp_path):
+    config = PPOConfig(**BF16_TINY, precision="bf16")
+    ppo = PPO.create(config)
+    trained = init_params(ppo.network, jax.random.PRNGKey(1), ppo.env.observation_shape)
+    trained = jax.tree.map(lambda x: x + 0.01, trained)  # not what a template would hold
+    # the parameters as a run's checkpoint stores them ("state/params/...")
+    meta = run_meta(config, seed=1, update=0)
+    path = save_checkpoint(tmp_path / "step.npz", {"params": trained}, meta)
+    loaded = load_policy(path)  # the run's own precision
     assert loaded.config.precision == "bf16" and loaded.network.precision == "bf16"
-    assert _equal(loaded.params, trained.params)
-    # the same checkpoint into a float32 network: one parameter tree, outputs within bf16
+    assert _equal(loaded.params, trained)
+    # the same file into a float32 network: one parameter tree, outputs within bf16
     as_fp32 = make_network(config.replace(precision="float32"), loaded.env)
-    _, arrays = read_checkpoint(sorted((tmp_path / "checkpoints").iterdir())[-1])
+    _, arrays = read_checkpoint(path)
     template = init_params(as_fp32, jax.random.PRNGKey(0), loaded.env.observation_shape)
     params = unflatten_named(template, arrays, "state/params")
-    assert _equal(params, trained.params)
+    assert _equal(params, trained)
     obs, w = _batch(jax.random.PRNGKey(4))
+    fp32_outputs = jax.jit(as_fp32.apply)(params, obs, w)
     for got, expected in zip(
-        as_fp32.apply(params, obs, w), loaded.network.apply(params, obs, w), strict=True
+        jax.jit(loaded.network.apply)(params, obs, w), fp32_outputs, strict=True
     ):
         _close(got, expected)

@@ -240,3 +240,23 @@ def test_ppo_init_is_one_program_with_the_values_op_by_op_gives(preference):
         np.testing.assert_array_equal(compiled.preference, np.tile(preference, (4, 1)))
     ppo.init(jax.random.PRNGKey(8), preference)
     assert ppo._init._cache_size() == 1
+
+
+def test_training_commands_ask_for_one_blas_thread_before_jax_unless_the_user_chose(monkeypatch):
+    from gpbppo.cli.train import one_blas_thread
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")
+    one_blas_thread()
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
+    code = """
+import os, sys
+from gpbppo.cli import main
+main(["train", "--env", "gather-2obj", "--out", " "])  # refused after the command's imports
+print(os.environ.get("OPENBLAS_NUM_THREADS"), "jax" in sys.modules)
+"""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["1", "True"]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import time
 from pathlib import Path
 
@@ -28,7 +29,18 @@ TRAIN_FLAGS = {
 }
 
 
+def one_blas_thread() -> None:
+    """One OpenBLAS thread for the process, unless the user chose (``OPENBLAS_NUM_THREADS``):
+    call it before JAX (and SciPy) are imported. Why: JAX's CPU LAPACK calls (the QRs of the
+    orthogonal initialiser in ``PPO.init``) run on SciPy's OpenBLAS, whose idle threads spin
+    against the trainer's; measured on the loaded 2-core machine, a network's initialisation
+    took 0.9-2.7 s of CPU with the default threads and 0.03 s with one, with the same
+    parameters bit for bit. Nothing else the trainer runs calls BLAS."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    one_blas_thread()  # first: the imports below load JAX
     from gpbppo.envs.registry import is_gathering
     from gpbppo.files import run_lock
     from gpbppo.ppo.config import PPOConfig
@@ -130,6 +142,7 @@ def _trackers(args: argparse.Namespace, run: Path, config):
 
 
 def cmd_quickstart(args: argparse.Namespace) -> int:
+    one_blas_thread()  # first: the imports below load JAX
     from gpbppo.cli.evaluate import QUALITY_NOTE, evaluation_rows, print_table
     from gpbppo.files import atomic_write_text
     from gpbppo.policy import load_policy
