@@ -3,7 +3,9 @@
 The dense matmuls and 3x3 convolutions of ``gpbppo.networks`` can run with their operands cast
 to bfloat16 while every product is accumulated, and returned, in float32
 (``preferred_element_type=float32``): on CPUs with bf16 matrix units (AMX, AVX-512 BF16) and
-on GPUs that is the fast path; bf16 in *and* bf16 out is not. Nothing else changes precision:
+on GPUs that is the fast path (issue 17 measured 4-12x fp32's matmul rate on an AMX host);
+bf16 in *and* bf16 out is not. On a CPU without them (``benchmarks/common.cpu_features``) bf16
+is slower than float32: keep the default there. Nothing else changes precision:
 parameters, optimiser state, losses, GAE and every activation between layers stay float32;
 only the two operands of each matmul or convolution are cast, at the op.
 

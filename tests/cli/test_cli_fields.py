@@ -180,13 +180,16 @@ def test_grid_values_use_the_same_grammar():
             parse_grid(items)
 
 
-def test_flags_take_their_type_and_default_from_the_dataclass():
+def test_flags_take_their_type_from_the_dataclass_and_their_default_from_the_preset():
     parser = build_parser()
     defaults = PPOConfig()
     args = parser.parse_args(["train", "--out", "x"])
+    # not given: None, so that the preset's value applies (the thesis preset: the defaults)
     for name in ("env_id", "rollout", "total_steps", "sampling", "num_envs", "learning_rate"):
-        assert getattr(args, name) == getattr(defaults, name), name
-    assert args.preference is None
+        assert getattr(args, name) is None, name
+    assert args.preference is None and args.preset == "thesis"
+    help_text = parser._subparsers._group_actions[0].choices["train"].format_help()
+    assert "(default: 9000000)" in help_text  # the help still shows the thesis' values
     args = parser.parse_args(["train", "--steps", "1e6", "--lr", "1e-3", "--env", "four-room-v0"])
     assert (args.total_steps, args.learning_rate, args.env_id) == (1_000_000, 1e-3, "four-room-v0")
     args = parser.parse_args(["quickstart"])  # its own budget, the dataclass's num_envs

@@ -22,10 +22,10 @@ from gpbppo.evaluation.optimum import evaluation_episode_keys
 from gpbppo.policy import Policy
 from gpbppo.preferences import SIMPLEX_TOL, scalarize, validate_preference
 
-# episodes side by side per batch. Measured on the 2-core CPU (benchmarks/eval_throughput.py
-# --batch-sizes): episodes/s rises with the batch up to about this size on both grids and is
-# flat beyond it, while the memory of one batch's activations keeps growing with it.
-DEFAULT_BATCH_SIZE = 2048
+# episodes side by side per batch: the batch of the quiet-machine figures in
+# benchmarks/README.md (``benchmarks/eval_throughput.py --batch-sizes`` times others; on the
+# loaded 2-core machine 512-2048 measured within the noise of one another)
+DEFAULT_BATCH_SIZE = 1024
 
 
 @dataclass(frozen=True)
