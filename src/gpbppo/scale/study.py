@@ -7,7 +7,6 @@ worker runs exactly what the local backend runs; each writes files that mark it 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -27,7 +26,9 @@ def final_checkpoint(run_dir: Path, config: PPOConfig) -> Path:
 
 
 def plain(config: PPOConfig) -> dict:
-    return json.loads(json.dumps(dataclasses.asdict(config)))
+    """``config`` as plain JSON values for a task's arguments: ``to_dict``, so a variant's
+    ``env_id`` travels as its whole definition to workers of other processes."""
+    return json.loads(json.dumps(config.to_dict()))
 
 
 def train_task(config: dict, seed: int, out: str, progress: bool = False) -> str:
