@@ -123,6 +123,11 @@ def main() -> None:
         horizon = int(ppo.env_params.max_steps)
         print(f"{env_id}: {len(prefs)} preferences x {episodes} episodes = {total:,} episodes")
 
+        # the network's arithmetic, from the float32 program (a bf16 program's count adds its
+        # casts): one forward pass of one observation, times the horizon
+        obs = jnp.zeros((1, *ppo.env.observation_shape))
+        fp32 = policy_from_params(base.replace(precision="float32"), params).network
+        per_episode = _flops(fp32.apply, params, obs, jnp.asarray(prefs[:1])) * horizon
         rates = {}
         for precision in args.precisions:
             config = base.replace(precision=precision)
@@ -130,13 +135,11 @@ def main() -> None:
             rates[precision], played = ours(
                 policy, prefs, episodes, DEFAULT_BATCH_SIZE, args.repeats
             )
-            obs = jnp.zeros((1, *ppo.env.observation_shape))
-            forward = _flops(policy.network.apply, params, obs, jnp.asarray(prefs[:1]))
-            ceiling = peaks.get(precision, peaks["float32"]) * 1e9 / (forward * horizon)
+            ceiling = peaks.get(precision, peaks["float32"]) * 1e9 / per_episode
             print(
                 f"  ours {precision} (batch {DEFAULT_BATCH_SIZE}): {rates[precision]:,.0f} "
-                f"episodes/s ({forward * horizon / 1e6:.0f} MFLOP/episode; the {precision} "
-                f"matmul peak allows at most {ceiling:,.0f} episodes/s)",
+                f"episodes/s ({per_episode / 1e6:.0f} MFLOP/episode; the {precision} matmul "
+                f"peak allows at most {ceiling:,.0f} episodes/s)",
                 flush=True,
             )
             for batch_size in args.batch_sizes:
@@ -179,9 +182,14 @@ def main() -> None:
         best = max(rates, key=rates.get)
         ratio = rates[best] / peers["batched fp32"]
         met[env_id] = ratio >= TARGET
+        sweep = (
+            ""
+            if episodes == EPISODES[env_id]
+            else f" (not the issue's sweep of {EPISODES[env_id]} episodes per preference)"
+        )
         print(
             f"  target (issue 17): >= {TARGET:.0f}x the batched fp32 PyTorch evaluation; ours at "
-            f"its best ({best}) {ratio:.2f}x: {'met' if met[env_id] else 'NOT met'}",
+            f"its best ({best}) {ratio:.2f}x: {'met' if met[env_id] else 'NOT met'}{sweep}",
             flush=True,
         )
     if met:

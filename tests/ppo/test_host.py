@@ -53,8 +53,8 @@ def test_env_ids_route_to_jax_ports_or_the_host():
         make_env("fourroom-v0")
     with pytest.raises(ValueError, match="no JAX version"):
         make_env("four-room-v0", "jax")
-    with pytest.raises(ValueError, match="Discrete"):
-        host_spec("mo-mountaincarcontinuous-v0")
+    continuous = host_spec("mo-mountaincarcontinuous-v0")  # a Box action space (issue 19)
+    assert continuous.continuous and continuous.action_shape == (1,)
     with pytest.raises(ValueError, match="rollout must be one of"):
         make_env("four-room-v0", "gpu")
 
