@@ -434,13 +434,8 @@ CASES: list[tuple[str, str, str]] = [
 
 # cases whose refusal belongs to a module this change does not own: they fail today and must
 # start passing (strict) once that module checks its input
-KNOWN_GAPS = {
-    "experts whose demos is an int": "alignment.align.load_experts joins 'demos' to a path unchecked",
-    "experts whose demos is null": "alignment.align.load_experts joins 'demos' to a path unchecked",
-    "experts whose demos is a list": "alignment.align.load_experts joins 'demos' to a path unchecked",
-    "eval compare with 2-objective baselines on a 3-objective run": "cli.eval_protocols._baselines "
-    "does not compare the baselines' objectives with the run's",
-}
+# cases still answered wrongly (strict xfail: a fix turns them into failures to remove here)
+KNOWN_GAPS: dict[str, str] = {}
 
 
 def run_case(argv: list[str], monkeypatch=None) -> tuple[int, str]:

@@ -227,7 +227,10 @@ def test_hostile_bodies_are_400_not_500(client, body, message):
         ("a,b\n1,2\n", "lacks the column(s) preference_0, preference_1, objective_0"),
         ("", "has no rows"),
         ("index,preference_0,preference_1,objective_0,objective_1\n0,0.7,0.7,1,1\n", "sums to"),
-        ("index,preference_0,preference_1,objective_0,objective_1\n0,1,0,nan,1\n", "not a finite number"),
+        (
+            "index,preference_0,preference_1,objective_0,objective_1\n0,1,0,nan,1\n",
+            "not a finite number",
+        ),
         (
             "index,preference_0,preference_1,preference_2,objective_0,objective_1,objective_2\n"
             "0,1,0,0,1,1,1\n",

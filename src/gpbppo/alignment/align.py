@@ -19,7 +19,6 @@ stays aligned.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import numpy as np
 
 from gpbppo.alignment.demos import load_demonstrations
 from gpbppo.alignment.infer import infer_preference
+from gpbppo.bounded_io import read_json
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.evaluation.scenarios import region_shift_episodes, time_shift_rewards
 from gpbppo.policy import Policy
@@ -36,6 +36,7 @@ from gpbppo.preferences import format_preference, scalarize, simplex_grid, valid
 RULES = ("mean", "maxmin")
 # the fields of an expert in an experts file
 EXPERT_FIELDS = ("name", "preference", "demos", "importance", "steps", "region")
+EXPERTS_MAX_BYTES = 64 << 20  # an experts file lists experts, never data
 
 
 @dataclass(frozen=True)
@@ -73,12 +74,8 @@ def load_experts(path: str | Path, policy: Policy) -> list[Expert]:
     as ``"importance"``.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as err:
-        raise ValueError(f"cannot read experts file {path} ({err.strerror})") from err
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path} is not valid JSON ({err})") from err
+    # bounded (size, nesting, integer length): one line for a hostile or broken file
+    data = read_json(path, "experts file", EXPERTS_MAX_BYTES)
     entries = data.get("experts") if isinstance(data, dict) else None
     if not isinstance(entries, list) or not entries:
         raise ValueError(f'{path}: expected {{"experts": [ ... ]}} with at least one expert')
@@ -99,6 +96,11 @@ def load_experts(path: str | Path, policy: Policy) -> list[Expert]:
         if ("preference" in entry) == ("demos" in entry):
             raise ValueError(f"{where} ({name}) needs exactly one of 'preference' or 'demos'")
         if "demos" in entry:
+            if not isinstance(entry["demos"], str) or not entry["demos"].strip():
+                raise ValueError(
+                    f"{where} ({name}): 'demos' must be the name of a demonstrations file, "
+                    f"got {entry['demos']!r}"
+                )
             demos = load_demonstrations(path.parent / entry["demos"])
             estimate = infer_preference(policy, demos)
             preference, inferred = estimate.preference, estimate.to_dict()

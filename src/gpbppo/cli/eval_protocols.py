@@ -81,8 +81,9 @@ COUNTS = Argument(
 )
 
 
-def _baselines(runs: list[str] | None) -> dict | None:
-    """``--ppo`` runs keyed by their fixed preference; refuses a GPB PPO run."""
+def _baselines(runs: list[str] | None, gpb) -> dict | None:
+    """``--ppo`` runs keyed by their fixed preference; refuses a GPB PPO run and a run of
+    another number of objectives than the GPB run ``gpb``'s (a policy)."""
     if not runs:
         return None
     out = {}
@@ -90,6 +91,11 @@ def _baselines(runs: list[str] | None) -> dict | None:
         policy = gathering_policy(run, "--ppo")
         if policy.config.preference is None:
             raise ValueError(f"--ppo {run} is a GPB PPO run; standard PPO runs have --preference")
+        if policy.num_objectives != gpb.num_objectives:
+            raise ValueError(
+                f"--ppo {run} has {policy.num_objectives} objectives but the GPB PPO run has "
+                f"{gpb.num_objectives}: compare runs of one environment"
+            )
         out[tuple(policy.config.preference)] = policy
     return out
 
@@ -109,7 +115,8 @@ def run_compare(args: argparse.Namespace, load: Callable, out: Path) -> None:
     from gpbppo.experiments import protocols
     from gpbppo.preferences import format_preference
 
-    rows = protocols.compare(load(args.run), _baselines(args.ppo), out, args.episodes, args.seed)
+    gpb = load(args.run)
+    rows = protocols.compare(gpb, _baselines(args.ppo, gpb), out, args.episodes, args.seed)
     print(
         "optimum: the exact optimum of each method's own episodes (docs/spec.md §5.3); "
         "% of it: paired, ± its standard error"
@@ -155,7 +162,8 @@ def run_granularity(args: argparse.Namespace, load: Callable, out: Path) -> None
 def run_time_shift(args: argparse.Namespace, load: Callable, out: Path) -> None:
     from gpbppo.experiments import protocols
 
-    protocols.time_shift(load(args.run), _baselines(args.ppo), out, args.episodes, args.seed)
+    gpb = load(args.run)
+    protocols.time_shift(gpb, _baselines(args.ppo, gpb), out, args.episodes, args.seed)
 
 
 def run_region_shift(args: argparse.Namespace, load: Callable, out: Path) -> None:
@@ -176,9 +184,10 @@ def run_infer(args: argparse.Namespace, load: Callable, out: Path) -> None:
     from gpbppo.experiments.inference import inference
     from gpbppo.preferences import format_preference
 
+    gpb = load(args.run)
     rows = inference(
-        load(args.run),
-        _baselines(args.ppo),
+        gpb,
+        _baselines(args.ppo, gpb),
         out,
         counts=tuple(args.counts),
         episodes=args.episodes,
