@@ -141,7 +141,7 @@ def test_load_demonstrations_errors(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         load_demonstrations(tmp_path / "missing.npz")
     (tmp_path / "bad.json").write_text("{not json")
-    with pytest.raises(ValueError, match="not a readable"):
+    with pytest.raises(ValueError, match="bad.json is not valid JSON"):
         load_demonstrations(tmp_path / "bad.json")
     (tmp_path / "few.json").write_text(json.dumps({"env_id": "gather-2obj"}))
     with pytest.raises(ValueError, match="missing field"):
