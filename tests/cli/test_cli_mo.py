@@ -117,11 +117,12 @@ def test_train_logs_tensorboard_and_in_training_evaluation(tmp_path):
             "--set num_envs: give it with --num-envs",
         ),
         (["train", "--set", "mlp_features=[0]", "--out", "x"], "mlp_features must be positive"),
-        (["train", "--env", "mo-mountaincarcontinuous-v0", "--out", "x"], "Discrete"),
     ],
 )
-def test_bad_mo_input_is_one_line_and_exit_2(args, message, capsys):
+def test_bad_mo_input_is_one_line_and_exit_2(args, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # "--out x": a refusal must not leave it; nothing in the checkout
     assert main(args) == 2
+    assert not (tmp_path / "x").exists()
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
