@@ -18,6 +18,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from conftest import TINY
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -36,16 +37,8 @@ FUZZ = settings(
     database=None,  # nothing written outside pytest's temporary folders
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )
-TINY_NET = dict(
-    total_steps=512,
-    num_envs=4,
-    num_steps=16,
-    num_minibatches=2,
-    num_epochs=1,
-    conv_features=(8,),
-    trunk_features=16,
-    head_features=16,
-)
+# conftest's tiny network, shorter: these runs only need to exist
+TINY_NET = {**TINY, "total_steps": 512, "num_epochs": 1}
 JSON = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
     lambda inner: (

@@ -19,6 +19,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from conftest import TINY
 
 from gpbppo.checkpoint import META_KEY, list_checkpoints, read_checkpoint
 from gpbppo.cli import main
@@ -26,16 +27,8 @@ from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.factory import make_trainer
 from gpbppo.training import _write_run_file, save_run_checkpoint
 
-TINY_NET = dict(
-    total_steps=512,
-    num_envs=4,
-    num_steps=16,
-    num_minibatches=2,
-    num_epochs=1,
-    conv_features=(8,),
-    trunk_features=16,
-    head_features=16,
-)
+# conftest's tiny network, shorter: these runs only need to exist
+TINY_NET = {**TINY, "total_steps": 512, "num_epochs": 1}
 
 
 def untrained_run(out: Path, env_id: str = "gather-2obj", seed: int = 0, preference=None) -> Path:
