@@ -54,6 +54,7 @@ LIMITS = {
     "head_features": 8192,
     "conv_features": 1024,
     "mlp_features": 8192,
+    "relabel_preferences": 64,  # each one adds a pass of the network over the whole batch
 }
 MAX_LAYERS = 16
 # floats whose 0 is degenerate: a learning rate or a gradient-norm clip of 0 trains nothing

@@ -88,6 +88,11 @@ class PPOConfig:
     """How the preference enters the grid network besides the heads' concatenation: "planes"
     (the thesis' K constant input planes), "weighted" (also a plane of each cell's item value
     w . items) or "film" (also FiLM of every conv and the dense trunk by w)."""
+    relabel_preferences: int = 0
+    """GPB PPO: each update also learns from its rollout under this many other preferences per
+    environment (drawn from ``sampling``), with V-trace advantages and value targets from the
+    vector critic at those preferences (the actions were chosen under the played one). 0: the
+    thesis' loss; M multiplies the update's network passes by about 1 + M."""
     observe_time: bool = False
     """Gathering grids: observe the time to go as one more input plane and treat the horizon as
     terminal (no bootstrap). The thesis does neither, which makes its objective an infinite-
@@ -212,6 +217,14 @@ class PPOConfig:
                 f"config.conv_features must be positive integers, got {self.conv_features!r}"
             )
         check_precision(self.precision, name="config.precision")
+        relabel = self.relabel_preferences
+        if not isinstance(relabel, int) or isinstance(relabel, bool) or relabel < 0:
+            raise ValueError(f"config.relabel_preferences must be an integer >= 0, got {relabel!r}")
+        if relabel and self.preference is not None:
+            raise ValueError(
+                "config.relabel_preferences > 0 learns from other preferences: it needs GPB "
+                "PPO (config.preference None), not a fixed preference"
+            )
         if self.preference is not None:
             validate_preference(self.preference, num_objectives, name="config.preference")
         return self

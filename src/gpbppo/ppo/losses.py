@@ -1,4 +1,5 @@
-"""The maths of PPO as importable functions: GAE over vector rewards and the clipped loss."""
+"""The maths of PPO as importable functions: GAE over vector rewards (with optional truncated
+importance weights, for learning from a rollout under other preferences) and the clipped loss."""
 
 from __future__ import annotations
 
@@ -17,8 +18,16 @@ def gae(
     done: jax.Array,
     gamma: float,
     gae_lambda: float,
+    importance: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Generalised advantage estimation, backwards over time.
+
+    With ``importance``, the rollout was played by another policy than the one evaluated
+    (``values`` and ``next_values`` are the evaluated policy's critic): each step's TD error and
+    the trace through it are weighted by the truncated importance ratio ``rho_t = min(1,
+    pi(a_t|s_t) / mu(a_t|s_t))``, ``A_t = rho_t (delta_t + gamma lambda A_{t+1})``. That is
+    V-trace (Espeholt et al., 2018) with both truncation levels at 1 and lambda in the trace;
+    its targets ``A + values`` are V-trace's, and with ``rho = 1`` it is GAE exactly.
 
     Args:
         rewards: ``(T, N, ...)``, e.g. ``(T, N, K)`` vector rewards or ``(T, N)`` scalars.
@@ -27,6 +36,7 @@ def gae(
             auto-reset), so truncated episodes bootstrap from their true last state.
         terminated: ``(T, N)`` the reached state is terminal (no bootstrap).
         done: ``(T, N)`` the episode ended (terminated or truncated): the recursion stops.
+        importance: ``(T, N)`` truncated importance ratios in [0, 1], or None (on-policy).
 
     Returns:
         ``(advantages, targets)``, both shaped like ``rewards``; ``targets = advantages + values``.
@@ -35,14 +45,18 @@ def gae(
     not_terminal = 1.0 - terminated.reshape(*terminated.shape, *extra).astype(rewards.dtype)
     not_done = 1.0 - done.reshape(*done.shape, *extra).astype(rewards.dtype)
     deltas = rewards + gamma * next_values * not_terminal - values
+    if importance is None:
+        weights = jnp.ones_like(not_done)
+    else:
+        weights = importance.reshape(*importance.shape, *extra).astype(rewards.dtype)
 
     def backwards(carry, inputs):
-        delta, keep = inputs
-        advantage = delta + gamma * gae_lambda * keep * carry
+        delta, keep, weight = inputs
+        advantage = weight * (delta + gamma * gae_lambda * keep * carry)
         return advantage, advantage
 
     _, advantages = jax.lax.scan(
-        backwards, jnp.zeros_like(deltas[0]), (deltas, not_done), reverse=True
+        backwards, jnp.zeros_like(deltas[0]), (deltas, not_done, weights), reverse=True
     )
     return advantages, advantages + values
 

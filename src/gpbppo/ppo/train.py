@@ -112,6 +112,19 @@ def later_field_defaults(template: RunnerState, arrays: dict, prefix: str = "sta
 
 
 @pytree_dataclass
+class Relabel:
+    """The batch's transitions scored under ``M = config.relabel_preferences`` other
+    preferences (``PPO.relabel``): what the loss needs to learn from each as if it had been
+    played with that preference. Leading axes ``(B, M)`` in a ``Minibatch``, ``(T, N, M)``
+    while built."""
+
+    preference: jax.Array  # (B, M, K) the other preference
+    log_prob: jax.Array  # (B, M) the acting parameters' log-probability of the action under it
+    advantage: jax.Array  # (B, M) scalarised V-trace advantage under it
+    target: jax.Array  # (B, M, K) V-trace value targets under it
+
+
+@pytree_dataclass
 class Minibatch:
     obs: jax.Array
     action: jax.Array
@@ -119,6 +132,7 @@ class Minibatch:
     preference: jax.Array
     advantage: jax.Array  # (B,) scalarised
     target: jax.Array  # (B, K) per-objective value targets
+    relabel: Relabel | None = None  # with config.relabel_preferences > 0
 
 
 METRIC_NAMES = (
@@ -396,21 +410,121 @@ class PPO:
         )
         return values.reshape(*obs.shape[:2], -1)
 
-    # --------------------------------------------------------------- losses
-    def loss(self, params: dict, batch: Minibatch) -> tuple[jax.Array, dict]:
+    def log_probs_and_values(
+        self, params: dict, obs: jax.Array, preference: jax.Array, action: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """``(log_prob (T, N), values (T, N, K))`` of a rollout's actions and observations under
+        ``preference (T, N, K)``, chunked as in ``values``."""
         c = self.config
-        dist_params, values = self.network.apply(params, batch.obs, batch.preference)
+        flat = lambda x: x.reshape(-1, c.minibatch_size, *x.shape[2:])  # noqa: E731
+
+        def chunk(xs):
+            chunk_obs, chunk_preference, chunk_action = xs
+            dist_params, values = self.network.apply(params, chunk_obs, chunk_preference)
+            dist = action_distribution(self.network, dist_params)
+            return dist.log_prob(chunk_action), values
+
+        log_prob, values = jax.lax.map(chunk, (flat(obs), flat(preference), flat(action)))
+        return log_prob.reshape(obs.shape[:2]), values.reshape(*obs.shape[:2], -1)
+
+    def relabel(
+        self, params: dict, traj: Transition, rewards: jax.Array, others: jax.Array
+    ) -> Relabel:
+        """A rollout ``traj (T, N, ...)`` scored under other preferences ``others (M, N, K)``,
+        each held for the whole rollout (as a preference is held over episodes): arm (c) of the
+        ablation, learning from the vector critic what the played actions were worth under
+        other preferences (``batch`` draws ``config.relabel_preferences`` of them per env).
+
+        The actions were chosen under the played preference ``w``, so under another ``w'`` the
+        rollout is off-policy: the advantages and value targets are V-trace's (``losses.gae``
+        with ``rho = min(1, pi(a|s, w') / pi(a|s, w))``, both of the acting ``params``), with the
+        critic's ``V(s, w')``. ``rewards`` are the rollout's reward vectors as GAE sees them
+        (normalised when ``normalize_rewards``). Returns leading axes ``(T, N, M)``.
+        """
+        c, k = self.config, self.env.num_objectives
+        steps, envs = traj.done.shape
+
+        def under(other: jax.Array) -> Relabel:
+            preference = jnp.broadcast_to(other, (steps, envs, k))
+            log_prob, values = self.log_probs_and_values(params, traj.obs, preference, traj.action)
+            next_values = self.values(params, traj.next_obs, preference)
+            importance = jnp.minimum(1.0, jnp.exp(log_prob - traj.log_prob))
+            advantages, targets = gae(
+                rewards,
+                values,
+                next_values,
+                traj.terminated,
+                traj.done,
+                c.gamma,
+                c.gae_lambda,
+                importance,
+            )
+            return Relabel(
+                preference=preference,
+                log_prob=log_prob,
+                advantage=scalarize(advantages, preference),
+                target=targets,
+            )
+
+        relabels = jax.lax.map(under, others)  # leading M
+        return jax.tree.map(lambda x: jnp.moveaxis(x, 0, 2), relabels)
+
+    # --------------------------------------------------------------- losses
+    def surrogate_and_value_loss(
+        self,
+        params: dict,
+        obs: jax.Array,
+        action: jax.Array,
+        preference: jax.Array,
+        old_log_prob: jax.Array,
+        advantage: jax.Array,
+        target: jax.Array,
+    ):
+        """The clipped policy loss and the value loss of transitions ``(B, ...)`` under
+        ``preference (B, K)``; also the new log-probabilities, the fraction clipped and the
+        action distribution (for the entropy)."""
+        c = self.config
+        dist_params, values = self.network.apply(params, obs, preference)
         dist = action_distribution(self.network, dist_params)
-        log_prob = dist.log_prob(batch.action)
-        advantage = normalize(batch.advantage) if c.normalize_advantages else batch.advantage
-        policy_loss, clipfrac = clipped_surrogate(log_prob, batch.log_prob, advantage, c.clip_eps)
+        log_prob = dist.log_prob(action)
+        advantage = normalize(advantage) if c.normalize_advantages else advantage
+        policy_loss, clipfrac = clipped_surrogate(log_prob, old_log_prob, advantage, c.clip_eps)
         if c.value_loss == "vector":
-            value_loss = 0.5 * jnp.mean((values - batch.target) ** 2)
+            value_loss = 0.5 * jnp.mean((values - target) ** 2)
         else:
             value_loss = 0.5 * jnp.mean(
-                (scalarize(values, batch.preference) - scalarize(batch.target, batch.preference))
-                ** 2
+                (scalarize(values, preference) - scalarize(target, preference)) ** 2
             )
+        return policy_loss, value_loss, log_prob, clipfrac, dist
+
+    def loss(self, params: dict, batch: Minibatch) -> tuple[jax.Array, dict]:
+        c = self.config
+        policy_loss, value_loss, log_prob, clipfrac, dist = self.surrogate_and_value_loss(
+            params,
+            batch.obs,
+            batch.action,
+            batch.preference,
+            batch.log_prob,
+            batch.advantage,
+            batch.target,
+        )
+        if batch.relabel is not None:
+            # the same transitions under M other preferences (``relabel``): every (transition,
+            # preference) pair weighs the same in the policy and value losses
+            m = batch.relabel.log_prob.shape[1]
+            flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731  (B, M, ...) -> (B M, ...)
+            repeat = lambda x: jnp.repeat(x, m, axis=0)  # noqa: E731
+            relabel_policy, relabel_value, _, _, _ = self.surrogate_and_value_loss(
+                params,
+                repeat(batch.obs),
+                repeat(batch.action),
+                flat(batch.relabel.preference),
+                flat(batch.relabel.log_prob),
+                flat(batch.relabel.advantage),
+                flat(batch.relabel.target),
+            )
+            policy_loss = (policy_loss + m * relabel_policy) / (1 + m)
+            value_loss = (value_loss + m * relabel_value) / (1 + m)
         entropy = jnp.mean(dist.entropy())
         total = policy_loss + c.vf_coef * value_loss - c.ent_coef * entropy
         log_ratio = log_prob - batch.log_prob
@@ -451,6 +565,15 @@ class PPO:
         advantages, targets = gae(
             rewards, traj.value, next_values, traj.terminated, traj.done, c.gamma, c.gae_lambda
         )  # (T, N, K): per-objective; w . A_vec is the scalarised GAE
+        relabel = None
+        if c.relabel_preferences:
+            # its own key, split only here: runs without relabelling keep their random streams
+            key, relabel_key = jax.random.split(runner.key)
+            runner = runner.replace(key=key)
+            others = make_sampler(c.sampling, self.env.num_objectives)(
+                relabel_key, (c.relabel_preferences, c.num_envs)
+            )
+            relabel = self.relabel(runner.params, traj, rewards, others)
         batch = Minibatch(
             obs=traj.obs,
             action=traj.action,
@@ -458,6 +581,7 @@ class PPO:
             preference=traj.preference,
             advantage=scalarize(advantages, traj.preference),
             target=targets,
+            relabel=relabel,
         )
         batch = jax.tree.map(lambda x: x.reshape(c.batch_size, *x.shape[2:]), batch)
         episodes = traj.done.sum()
