@@ -145,9 +145,10 @@ def test_gathering_only_commands_refuse_other_envs(host_run, tmp_path, command, 
     assert "deep-sea-treasure-v0" in err and len(err.strip().splitlines()) == 1
 
 
-def test_without_mo_gymnasium_the_error_names_the_extra(monkeypatch, capsys):
+def test_without_mo_gymnasium_the_error_names_the_extra(monkeypatch, capsys, tmp_path):
     import sys
 
+    monkeypatch.chdir(tmp_path)
     monkeypatch.setitem(sys.modules, "gpbppo.envs.mo_gym", None)  # as if not installed
     assert main(["train", "--env", "four-room-v0", "--out", "x"]) == 2
     err = capsys.readouterr().err

@@ -247,6 +247,15 @@ class LoadedEnv:
         return self.env.num_objectives
 
 
+def missing_mo_gymnasium(env_id: str) -> ValueError:
+    """The one-line error for a host environment id without MO-Gymnasium installed (the CLI
+    prints it as a bad input, not a bug)."""
+    return ValueError(
+        f"{env_id!r} is not a JAX environment ({_jax_ids()}) and MO-Gymnasium is not "
+        "installed: pip install 'gpbppo[gym]' for its ids"
+    )
+
+
 def load_env(env_id: str, rollout: str = "auto", observe_time: bool = False) -> LoadedEnv:
     """Build ``env_id`` for ``rollout`` (see ``env_kind``): ``make`` for a JAX environment,
     ``mo_gym.host_spec`` for a MO-Gymnasium one; ``observe_time`` (gathering variants only) adds
@@ -264,12 +273,11 @@ def load_env(env_id: str, rollout: str = "auto", observe_time: bool = False) -> 
     try:
         from gpbppo.envs.mo_gym import host_spec
     except ImportError:
-        raise ValueError(
-            f"{env_id!r} is not a JAX environment ({_jax_ids()}) and MO-Gymnasium is not "
-            "installed: pip install 'gpbppo[gym]' for its ids"
-        ) from None
+        raise missing_mo_gymnasium(env_id) from None
     try:
         return LoadedEnv(kind, host_spec(env_id), None)
+    except ImportError as err:  # MO-Gymnasium, or the env's own dependency (MuJoCo...)
+        raise ValueError(f"{env_id}: {err}") from None
     except UnknownEnvironment as err:
         raise UnknownEnvironment(
             f"{err} (JAX environments: {_jax_ids()}; or any MO-Gymnasium id)"

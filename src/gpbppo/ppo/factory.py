@@ -7,7 +7,7 @@ so neither trainer knows of the other.
 
 from __future__ import annotations
 
-from gpbppo.envs.registry import env_kind
+from gpbppo.envs.registry import env_kind, missing_mo_gymnasium
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.ppo.train import PPO
 
@@ -17,7 +17,10 @@ def make_trainer(config: PPOConfig) -> PPO:
     config validated against it."""
     if env_kind(config.env_id, config.rollout).is_host:
         # imported here: the host path needs MO-Gymnasium, an optional extra
-        from gpbppo.ppo.host import HostPPO
+        try:
+            from gpbppo.ppo.host import HostPPO
+        except ImportError:
+            raise missing_mo_gymnasium(config.env_id) from None
 
         return HostPPO.create(config)
     return PPO.create(config)
