@@ -12,7 +12,7 @@ from gpbppo.cli.fields import parse_value
 from gpbppo.networks import layer_names
 from gpbppo.ppo import PPO, PPOConfig
 from gpbppo.ppo.losses import gae
-from gpbppo.ppo.train import Minibatch, Relabel
+from gpbppo.ppo.train import Relabel
 
 
 def reference_vtrace(rewards, values, next_values, terminated, done, gamma, lam, rho):
@@ -67,26 +67,31 @@ def test_importance_weighted_gae_is_vtrace_and_gae_when_the_weights_are_one():
     np.testing.assert_array_equal(np.asarray(adv_cut)[6], 0.0)
 
 
-def rollout_with_one_preference_per_env():
-    """A trainer whose envs keep their preference over the whole rollout, and one rollout."""
+@pytest.fixture(scope="module")
+def played():
+    """A trainer whose envs keep their preference over the whole rollout, one rollout of it
+    and its on-policy batch (each computed by one compiled program: op by op, the scans and
+    maps of a rollout take a minute)."""
     config = PPOConfig(**{**TINY, "resample_every": 1000})
     ppo = PPO.create(config)
     runner = ppo.init(jax.random.PRNGKey(1))
-    runner, traj = jax.lax.scan(ppo._env_step, runner, None, config.num_steps)
-    return ppo, runner, traj
+    runner, traj = jax.jit(lambda r: jax.lax.scan(ppo._env_step, r, None, config.num_steps))(runner)
+    _, batch, _ = jax.jit(ppo.batch)(runner, traj)
+    return ppo, runner, traj, batch
 
 
-def test_relabelling_by_the_played_preference_gives_back_the_on_policy_batch():
-    ppo, runner, traj = rollout_with_one_preference_per_env()
+def test_relabelling_by_the_played_preference_gives_back_the_on_policy_batch(played):
+    ppo, runner, traj, batch = played
     c = ppo.config
-    played = traj.preference[0]  # (N, K), held over the rollout
+    preference = traj.preference[0]  # (N, K), held over the rollout
     np.testing.assert_array_equal(
-        np.asarray(traj.preference), np.broadcast_to(played, traj.preference.shape)
+        np.asarray(traj.preference), np.broadcast_to(preference, traj.preference.shape)
     )
-    relabel = ppo.relabel(runner.params, traj, traj.reward, jnp.stack([played, played]))
+    relabel = jax.jit(ppo.relabel)(
+        runner.params, traj, traj.reward, jnp.stack([preference, preference])
+    )
     assert relabel.advantage.shape == (c.num_steps, c.num_envs, 2)
     assert relabel.target.shape == (c.num_steps, c.num_envs, 2, 2)
-    _, batch, _ = ppo.batch(runner, traj)
     for m in range(2):
         np.testing.assert_allclose(
             np.asarray(relabel.log_prob[:, :, m]), np.asarray(traj.log_prob), atol=1e-5
@@ -103,31 +108,30 @@ def test_relabelling_by_the_played_preference_gives_back_the_on_policy_batch():
             rtol=1e-4,
             atol=1e-5,
         )
-
-
-def test_another_preference_changes_the_advantages_and_weighs_steps_by_importance():
-    ppo, runner, traj = rollout_with_one_preference_per_env()
-    other = jnp.broadcast_to(jnp.asarray([1.0, 0.0]), traj.preference[0].shape)
-    relabel = ppo.relabel(runner.params, traj, traj.reward, other[None])
-    # the advantage is scalarised by the other preference: the objective-2 reward is worthless
+    # another preference: the advantage is scalarised by it (objective 2 is worthless at
+    # [1, 0]) and the log-probabilities are the acting parameters' under it
+    other = jnp.broadcast_to(jnp.asarray([1.0, 0.0]), preference.shape)
+    relabel = jax.jit(ppo.relabel)(runner.params, traj, traj.reward, other[None])
     assert not np.allclose(np.asarray(relabel.advantage[..., 0]), 0.0)
+    assert not np.allclose(
+        np.asarray(relabel.advantage[..., 0]),
+        np.asarray(batch.advantage).reshape(c.num_steps, c.num_envs),
+    )
     np.testing.assert_array_equal(
         np.asarray(relabel.preference[..., 0, :]),
         np.broadcast_to([1.0, 0.0], traj.preference.shape),
     )
-    # the log-probabilities are the acting parameters' under the other preference
     dist_params, _ = ppo.network.apply(runner.params, traj.obs[0], relabel.preference[0, :, 0])
-    expected = jax.nn.log_softmax(dist_params)[jnp.arange(ppo.config.num_envs), traj.action[0]]
+    expected = jax.nn.log_softmax(dist_params)[jnp.arange(c.num_envs), traj.action[0]]
     np.testing.assert_allclose(
         np.asarray(relabel.log_prob[0, :, 0]), np.asarray(expected), atol=1e-5
     )
 
 
-def test_the_loss_of_a_batch_relabelled_by_its_own_preference_is_the_on_policy_loss():
+def test_the_loss_of_a_batch_relabelled_by_its_own_preference_is_the_on_policy_loss(played):
     """Every (transition, preference) pair weighs the same: M copies of the batch under its own
     preference leave the loss and its gradient as they are."""
-    ppo, runner, traj = rollout_with_one_preference_per_env()
-    _, batch, _ = ppo.batch(runner, traj)
+    ppo, runner, _, batch = played
     m = 3
     copies = lambda x: jnp.repeat(x[:, None], m, axis=1)  # noqa: E731
     relabelled = batch.replace(
@@ -138,13 +142,12 @@ def test_the_loss_of_a_batch_relabelled_by_its_own_preference_is_the_on_policy_l
             target=copies(batch.target),
         )
     )
-    plain_loss, plain_info = ppo.loss(runner.params, batch)
-    loss, info = ppo.loss(runner.params, relabelled)
+    loss_and_grad = jax.jit(jax.value_and_grad(ppo.loss, has_aux=True))
+    (plain_loss, plain_info), plain_grad = loss_and_grad(runner.params, batch)
+    (loss, info), relabelled_grad = loss_and_grad(runner.params, relabelled)
     np.testing.assert_allclose(float(loss), float(plain_loss), rtol=1e-5)
     for name in ("losses/policy_loss", "losses/value_loss", "losses/entropy"):
         np.testing.assert_allclose(float(info[name]), float(plain_info[name]), rtol=1e-5, atol=1e-7)
-    grad = lambda b: jax.grad(lambda p: ppo.loss(p, b)[0])(runner.params)  # noqa: E731
-    plain_grad, relabelled_grad = grad(batch), grad(relabelled)
     for a, b in zip(jax.tree.leaves(plain_grad), jax.tree.leaves(relabelled_grad), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-3, atol=1e-6)
     # a different relabelled advantage changes the gradient (at ratio 1 the surrogate's value
@@ -153,37 +156,40 @@ def test_the_loss_of_a_batch_relabelled_by_its_own_preference_is_the_on_policy_l
         relabel=relabelled.relabel.replace(advantage=-copies(batch.advantage))
     )
     actor = layer_names(ppo.network)["actor_output"]
-    policy_gradient = lambda b: jax.tree.leaves(grad(b)["params"][actor])  # noqa: E731
+    _, flipped_grad = loss_and_grad(runner.params, flipped)
     assert any(
         not np.allclose(a, b, atol=1e-6)
-        for a, b in zip(policy_gradient(flipped), policy_gradient(batch), strict=True)
+        for a, b in zip(
+            jax.tree.leaves(flipped_grad["params"][actor]),
+            jax.tree.leaves(plain_grad["params"][actor]),
+            strict=True,
+        )
     )
 
 
 def test_an_update_with_relabelling_trains_and_without_it_keeps_its_random_stream():
     base = PPOConfig(**TINY)
     ppo = PPO.create(base)
-    runner = ppo.init(jax.random.PRNGKey(0))
-    after, _ = ppo.update(runner)
-    # the relabelled batch: (B, M, ...) beside the on-policy one
     relabelling = PPO.create(base.replace(relabel_preferences=2))
-    _, batch, _ = relabelling.collect(runner)
+    runner = ppo.init(jax.random.PRNGKey(0))
+    # the same rollout either way (the other preferences come from a split of the key taken
+    # after it); the relabelled batch is (B, M, ...) beside the on-policy one
+    plain_runner, plain_batch, _ = jax.jit(ppo.collect)(runner)
+    relabel_runner, batch, _ = jax.jit(relabelling.collect)(runner)
+    assert plain_batch.relabel is None
+    np.testing.assert_array_equal(np.asarray(plain_batch.obs), np.asarray(batch.obs))
+    np.testing.assert_array_equal(np.asarray(plain_batch.action), np.asarray(batch.action))
+    assert not np.array_equal(np.asarray(plain_runner.key), np.asarray(relabel_runner.key))
     assert batch.relabel.advantage.shape == (base.batch_size, 2)
     assert batch.relabel.preference.shape == (base.batch_size, 2, 2)
     np.testing.assert_allclose(np.asarray(batch.relabel.preference).sum(-1), 1.0, rtol=1e-5)
-    relabelled, metrics = relabelling.update(runner)
+    # the epochs learn from it: finite metrics, parameters moved
+    learnt, metrics = jax.jit(relabelling.learn)(relabel_runner, batch)
     assert all(np.isfinite(np.asarray(v)).all() for v in jax.tree.leaves(metrics))
-    # same rollout (relabelling draws from its own split of the key, after the rollout), other
-    # parameters (the loss saw more)
-    leaves = lambda r: jax.tree.leaves(r.params)  # noqa: E731
     assert any(
-        not np.allclose(a, b) for a, b in zip(leaves(after), leaves(relabelled), strict=True)
+        not np.allclose(a, b)
+        for a, b in zip(jax.tree.leaves(runner.params), jax.tree.leaves(learnt.params), strict=True)
     )
-    np.testing.assert_array_equal(np.asarray(after.obs), np.asarray(relabelled.obs))
-    assert isinstance(batch, Minibatch)
-    # a run without relabelling is not touched by the option's existence: same key afterwards
-    _, plain_batch, _ = ppo.collect(runner)
-    assert plain_batch.relabel is None
 
 
 @pytest.mark.parametrize("value", [-1, True, 1.5])

@@ -96,28 +96,39 @@ def _rows(out: Path) -> list[dict]:
         return [{k: v for k, v in r.items() if k != "run"} for r in csv.DictReader(handle)]
 
 
-def test_sweep_same_results_on_ray_and_local_and_reports_a_failed_task(tmp_path, ray_backend):
-    grid = {"learning_rate": [1e-3, 1e12]}  # 1e12 diverges: that task fails for good
-    args = dict(
-        env_id="gather-2obj",
-        steps=1024,
-        grid=grid,
-        seeds=[0, 1],
-        episodes=10,
-        base=TINY,
-        progress=False,
-    )  # one task per point: its two seeds vmapped in one program
-    local = sweep(out=tmp_path / "local", backend=LocalBackend(retries=1), **args)
-    ray = sweep(out=tmp_path / "ray", backend=make_backend("ray", retries=1), **args)
+SWEEP = dict(
+    env_id="gather-2obj",
+    steps=1024,
+    grid={"learning_rate": [1e-3, 1e12]},  # 1e12 diverges: that task fails for good
+    seeds=[0, 1],
+    episodes=10,
+    base=TINY,
+    progress=False,
+)  # one task per point: its two seeds vmapped in one program
+
+
+def test_sweep_reports_a_failed_task_and_never_redoes_a_finished_one(tmp_path):
+    summary = sweep(out=tmp_path / "local", backend=LocalBackend(retries=1), **SWEEP)
+    assert [r["seed"] for r in _rows(tmp_path / "local")] == ["0", "1"]  # the healthy point
+    assert list(summary["failed"]) == ["learning_rate=1e+12/seeds=0+1"]
+    assert "TrainingDiverged" in summary["failed"]["learning_rate=1e+12/seeds=0+1"]
+    assert [p["point"] for p in summary["points"]] == ["learning_rate=0.001"]
+    saved = json.loads((tmp_path / "local" / "sweep.json").read_text())
+    assert saved["backend"] == "local" and len(saved["tasks"]) == 2
+    rerun = sweep(out=tmp_path / "local", backend=LocalBackend(retries=0), **SWEEP)
+    assert rerun["skipped"] == ["learning_rate=0.001/seeds=0+1"]  # never redone
+
+
+@pytest.mark.slow  # six minutes on 2 cores: every Ray worker imports JAX and compiles afresh
+def test_sweep_same_results_on_ray_and_local(tmp_path, ray_backend):
+    local = sweep(out=tmp_path / "local", backend=LocalBackend(retries=1), **SWEEP)
+    ray = sweep(out=tmp_path / "ray", backend=make_backend("ray", retries=1), **SWEEP)
     assert _rows(tmp_path / "local") == _rows(tmp_path / "ray")  # same seeds, same numbers
-    assert [r["seed"] for r in _rows(tmp_path / "ray")] == ["0", "1"]  # the healthy point
     for summary in (local, ray):
         assert list(summary["failed"]) == ["learning_rate=1e+12/seeds=0+1"]
-        assert "TrainingDiverged" in summary["failed"]["learning_rate=1e+12/seeds=0+1"]
-        assert [p["point"] for p in summary["points"]] == ["learning_rate=0.001"]
     saved = json.loads((tmp_path / "ray" / "sweep.json").read_text())
     assert saved["backend"] == "ray" and len(saved["tasks"]) == 2
-    rerun = sweep(out=tmp_path / "ray", backend=ray_backend, **args)
+    rerun = sweep(out=tmp_path / "ray", backend=ray_backend, **SWEEP)
     assert rerun["skipped"] == ["learning_rate=0.001/seeds=0+1"]  # never redone
 
 
