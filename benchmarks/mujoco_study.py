@@ -96,6 +96,37 @@ def _mean_std(values) -> str:
     return f"{values.mean():,.1f} ± {values.std(ddof=1) if len(values) > 1 else 0.0:,.1f}"
 
 
+def results_table(results: list[dict], label: str) -> list[str]:
+    """The report's table: per environment, the runs' mean ± std of HV, EUM, training
+    wall-clock and HV per hour as ``label``'s row, then the anchors' rows for that id (and a
+    line saying so where a v5 id has none). Shared with ``peer_capql.py``."""
+    lines = [
+        "| env | algorithm | seeds | steps | HV | EUM | wall-clock min | HV per hour |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    envs = list(dict.fromkeys(row["env_id"] for row in results))
+    for env_id in envs:
+        rows = [row for row in results if row["env_id"] == env_id]
+        hv = [row["metrics"]["eval/hypervolume"] for row in rows]
+        eum = [row["metrics"]["eval/eum"] for row in rows]
+        minutes = [row["train_s"] / 60 for row in rows]
+        per_hour = [h / (m / 60) for h, m in zip(hv, minutes, strict=True) if m > 0]
+        lines.append(
+            f"| {env_id} | {label} | {len(rows)} | {rows[0]['steps']:,} | "
+            f"{_mean_std(hv)} | {_mean_std(eum)} | {_mean_std(minutes)} | "
+            f"{_mean_std(per_hour) if per_hour else '-'} |"
+        )
+        for anchor_env, algorithm, steps, a_hv, a_eum, a_minutes in ANCHORS:
+            if anchor_env == env_id:
+                lines.append(
+                    f"| {env_id} | {algorithm} (anchor) | 10 | {steps:,} | ~{a_hv:,} | "
+                    f"~{a_eum} | ~{a_minutes} | ~{a_hv / (a_minutes / 60):,.0f} |"
+                )
+    if any(not env_id.endswith("-v4") for env_id in envs):
+        lines += ["", "The anchors are v4 numbers; v5 rows have none beside them."]
+    return lines
+
+
 def report(results: list[dict], command: str) -> str:
     """``report.md`` from the rows of ``results.json``."""
     lines = [
@@ -110,34 +141,14 @@ def report(results: list[dict], command: str) -> str:
         "(2023, 10 seeds, v4 environments, read from plots, about ±5%). Steps are environment "
         "steps; wall-clock is per run, ours on this machine, theirs on theirs.",
         "",
-        "| env | algorithm | seeds | steps | HV | EUM | wall-clock min | HV per hour |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    envs = list(dict.fromkeys(row["env_id"] for row in results))
-    for env_id in envs:
-        rows = [row for row in results if row["env_id"] == env_id]
-        hv = [row["metrics"]["eval/hypervolume"] for row in rows]
-        eum = [row["metrics"]["eval/eum"] for row in rows]
-        minutes = [row["train_s"] / 60 for row in rows]
-        per_hour = [h / (m / 60) for h, m in zip(hv, minutes, strict=True) if m > 0]
-        lines.append(
-            f"| {env_id} | GPB PPO (ours) | {len(rows)} | {rows[0]['steps']:,} | "
-            f"{_mean_std(hv)} | {_mean_std(eum)} | {_mean_std(minutes)} | "
-            f"{_mean_std(per_hour) if per_hour else '-'} |"
-        )
-        for anchor_env, algorithm, steps, a_hv, a_eum, a_minutes in ANCHORS:
-            if anchor_env == env_id:
-                lines.append(
-                    f"| {env_id} | {algorithm} (anchor) | 10 | {steps:,} | ~{a_hv:,} | "
-                    f"~{a_eum} | ~{a_minutes} | ~{a_hv / (a_minutes / 60):,.0f} |"
-                )
-    if any(not env_id.endswith("-v4") for env_id in envs):
-        lines += ["", "The anchors are v4 numbers; v5 rows have none beside them."]
+    lines += results_table(results, "GPB PPO (ours)")
     config = results[0]["config"]
     keys = ("num_envs", "num_steps", "num_epochs", "num_minibatches", "learning_rate")
     keys += ("gamma", "gae_lambda", "clip_eps", "ent_coef", "mlp_features", "head_features")
     settings = ", ".join(f"{k} {config[k]}" for k in keys)
     lines += ["", f"Settings (the `{PRESET}` preset with the command's `--set`): {settings}."]
+    envs = dict.fromkeys(row["env_id"] for row in results)
     lines += ["", "Fronts: " + ", ".join(f"`front_{env}.png`" for env in envs) + "."]
     return "\n".join(lines) + "\n"
 

@@ -45,14 +45,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine  # noqa: E402
 from mujoco_study import (  # noqa: E402
-    ANCHORS,
     ENVS,
     EPISODES,
     EUM_WEIGHTS,
     GAMMA,
     REFERENCE_POINT,
     WEIGHTS,
-    _mean_std,
+    results_table,
 )
 
 from gpbppo.evaluation.mo import equally_spaced_preferences, evaluate_agent  # noqa: E402
@@ -143,30 +142,7 @@ def report(results: list[dict], command: str, line: str) -> str:
             f"{WEIGHTS} x {EPISODES} (a smoke run).",
             "",
         ]
-    lines += [
-        "| env | algorithm | seeds | steps | HV | EUM | wall-clock min | HV per hour |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    envs = list(dict.fromkeys(row["env_id"] for row in results))
-    for env_id in envs:
-        rows = [row for row in results if row["env_id"] == env_id]
-        hv = [row["metrics"]["eval/hypervolume"] for row in rows]
-        eum = [row["metrics"]["eval/eum"] for row in rows]
-        minutes = [row["train_s"] / 60 for row in rows]
-        per_hour = [h / (m / 60) for h, m in zip(hv, minutes, strict=True) if m > 0]
-        lines.append(
-            f"| {env_id} | {ALGORITHM} (this machine) | {len(rows)} | {rows[0]['steps']:,} | "
-            f"{_mean_std(hv)} | {_mean_std(eum)} | {_mean_std(minutes)} | "
-            f"{_mean_std(per_hour) if per_hour else '-'} |"
-        )
-        for anchor_env, algorithm, steps, a_hv, a_eum, a_minutes in ANCHORS:
-            if anchor_env == env_id:
-                lines.append(
-                    f"| {env_id} | {algorithm} (anchor) | 10 | {steps:,} | ~{a_hv:,} | "
-                    f"~{a_eum} | ~{a_minutes} | ~{a_hv / (a_minutes / 60):,.0f} |"
-                )
-    if any(not env_id.endswith("-v4") for env_id in envs):
-        lines += ["", "The anchors are v4 numbers; v5 rows have none beside them."]
+    lines += results_table(results, f"{ALGORITHM} (this machine)")
     config = results[0]["config"]
     keys = ("learning_rate", "gamma", "tau", "batch_size", "num_q_nets", "alpha", "net_arch")
     keys += ("buffer_size", "learning_starts", "gradient_updates", "device")
