@@ -397,35 +397,32 @@ class PPO:
         stats = RewardStats(mean=mean, var=m2 / total, count=total, discounted=discounted)
         return stats, traj.reward / jnp.sqrt(stats.var + 1e-8)
 
-    def values(self, params: dict, obs: jax.Array, preference: jax.Array) -> jax.Array:
-        """Critic values ``(T, N, K)`` of a whole rollout's observations ``(T, N, H, W, C)``.
-
-        Evaluated one minibatch-sized chunk at a time: the conv trunk's activations for the
-        whole rollout do not stay in cache, and one big pass was measured slower per sample.
-        """
+    def by_minibatch(self, fn, *rollout: jax.Array):
+        """``fn`` over a rollout's arrays ``(T, N, ...)`` one minibatch-sized chunk at a time,
+        its outputs back in ``(T, N, ...)``: the conv trunk's activations for the whole rollout
+        do not stay in cache, and one big pass was measured slower per sample."""
         c = self.config
-        flat = lambda x: x.reshape(-1, c.minibatch_size, *x.shape[2:])  # noqa: E731
-        _, values = jax.lax.map(
-            lambda xs: self.network.apply(params, *xs), (flat(obs), flat(preference))
-        )
-        return values.reshape(*obs.shape[:2], -1)
+        steps, envs = rollout[0].shape[:2]
+        chunks = tuple(x.reshape(-1, c.minibatch_size, *x.shape[2:]) for x in rollout)
+        out = jax.lax.map(lambda xs: fn(*xs), chunks)
+        return jax.tree.map(lambda x: x.reshape(steps, envs, *x.shape[2:]), out)
+
+    def values(self, params: dict, obs: jax.Array, preference: jax.Array) -> jax.Array:
+        """Critic values ``(T, N, K)`` of a whole rollout's observations ``(T, N, H, W, C)``."""
+        return self.by_minibatch(lambda o, w: self.network.apply(params, o, w)[1], obs, preference)
 
     def log_probs_and_values(
         self, params: dict, obs: jax.Array, preference: jax.Array, action: jax.Array
     ) -> tuple[jax.Array, jax.Array]:
         """``(log_prob (T, N), values (T, N, K))`` of a rollout's actions and observations under
-        ``preference (T, N, K)``, chunked as in ``values``."""
-        c = self.config
-        flat = lambda x: x.reshape(-1, c.minibatch_size, *x.shape[2:])  # noqa: E731
+        ``preference (T, N, K)``."""
 
-        def chunk(xs):
-            chunk_obs, chunk_preference, chunk_action = xs
+        def chunk(chunk_obs, chunk_preference, chunk_action):
             dist_params, values = self.network.apply(params, chunk_obs, chunk_preference)
             dist = action_distribution(self.network, dist_params)
             return dist.log_prob(chunk_action), values
 
-        log_prob, values = jax.lax.map(chunk, (flat(obs), flat(preference), flat(action)))
-        return log_prob.reshape(obs.shape[:2]), values.reshape(*obs.shape[:2], -1)
+        return self.by_minibatch(chunk, obs, preference, action)
 
     def relabel(
         self, params: dict, traj: Transition, rewards: jax.Array, others: jax.Array
