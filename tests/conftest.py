@@ -2,9 +2,9 @@ import os
 import site
 import tempfile
 
-# no persistent compilation cache in the tests (nothing written to the home directory; every
-# process, subprocesses and Ray workers included, compiles as before): tests/test_startup.py
-# turns it on in a temporary folder where it tests the cache
+# no persistent compilation cache while the tests are collected (nothing written to the home
+# directory); `isolated_home_and_temp` then turns it on in pytest's temporary folder, for this
+# process and every process a test starts
 os.environ["GPBPPO_COMPILATION_CACHE"] = "0"
 
 import jax
@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from gpbppo import compilation_cache
 from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv, parse_layout
 from gpbppo.networks import ActorCritic, init_params, layer_names
 from gpbppo.policy import policy_from_params
@@ -84,6 +85,15 @@ def isolated_home_and_temp(tmp_path_factory):
         folder.mkdir(parents=True, exist_ok=True)
         patch.setenv(name, str(folder))
     tempfile.tempdir = None  # tempfile reads TMPDIR again
+    # One persistent compilation cache for the whole run: most tests build the same few small
+    # trainers, and the CLI's subprocesses and Ray workers compile the same programs again; a
+    # program compiled once is loaded by every later test and process (the executables are the
+    # compiler's own, so no number changes; tests/test_startup.py checks that). It lives in
+    # pytest's temporary folder, so each run starts empty and nothing outlives it.
+    cache = base / "jax-cache"
+    patch.setenv(compilation_cache.ENV_VAR, str(cache))
+    compilation_cache.enable(cache)
+    folders["GPBPPO_COMPILATION_CACHE"] = cache
     yield folders
     patch.undo()
     tempfile.tempdir = None

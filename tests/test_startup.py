@@ -1,6 +1,7 @@
 """Start-up: ``import gpbppo`` / ``gpbppo.cli`` import no JAX (the Gymnasium ids are registered
 by string entry points), and JAX's persistent compilation cache lets a second process load the
-programs the first compiled. tests/conftest.py turns the cache off for every other test."""
+programs the first compiled. (tests/conftest.py gives the rest of the suite one cache in pytest's
+temporary folder; the tests here use folders of their own.)"""
 
 import json
 import os
@@ -101,14 +102,19 @@ def test_the_cache_folder_is_under_the_users_cache_directory(monkeypatch, tmp_pa
 
 
 def test_turned_off_enable_changes_nothing(monkeypatch):
-    """In this process JAX is imported: enable() must not touch its config when off."""
+    """In this process JAX is imported: enable() must not touch its config when off. (The
+    suite's own cache folder, set by tests/conftest.py, is taken away for the test.)"""
     import jax
 
     monkeypatch.setenv(ENV_VAR, "0")
     monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
-    before = jax.config.jax_compilation_cache_dir
-    assert compilation_cache.enable() is None
-    assert jax.config.jax_compilation_cache_dir == before
+    suites = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", None)
+    try:
+        assert compilation_cache.enable() is None
+        assert jax.config.jax_compilation_cache_dir is None
+    finally:
+        jax.config.update("jax_compilation_cache_dir", suites)
 
 
 def test_enable_before_jax_sets_its_variables_and_leaves_a_users_own(tmp_path):
