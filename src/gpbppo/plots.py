@@ -173,3 +173,34 @@ def plot_inference(results_csv: Path, out: Path) -> Path:
     ax.legend()
     ax.set_title("Inferring the expert's preference")
     return _save(fig, Path(out) / "inference.png")
+
+
+def plot_arms(arms_csv: Path, out: Path) -> Path:
+    """An ablation's arms (``scale.sweep_report``'s ``arms.csv``): the paired fraction of the
+    optimum at each preference, mean over seeds with its 95% interval, one marker per arm."""
+    rows = read_csv(arms_csv)
+    labels = [
+        c.removeprefix("fraction@")
+        for c in rows[0]
+        if c.startswith("fraction@") and not c.endswith("_ci")
+    ]
+    x = np.arange(len(labels))
+    offset = 0.6 / max(len(rows), 1)
+    fig, ax = plt.subplots(figsize=(max(6, len(labels) * 1.2), 4))
+    for i, row in enumerate(rows):
+        means = np.array([row[f"fraction@{w}"] for w in labels], float)
+        half = np.array([row[f"fraction@{w}_ci"] or 0.0 for w in labels], float)
+        ax.errorbar(
+            x + (i - (len(rows) - 1) / 2) * offset,
+            100 * means,
+            yerr=100 * half,
+            fmt="o",
+            capsize=3,
+            label=f"{row['arm']} ({int(row['seeds'])} seeds)",
+        )
+    ax.set_xticks(x, labels)
+    ax.set_xlabel("preference")
+    ax.set_ylabel("% of the exact optimum (paired)")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize="small")
+    return _save(fig, Path(out))

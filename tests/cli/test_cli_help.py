@@ -25,6 +25,7 @@ COMMANDS = {
     "align",
     "explore",
     "sweep",
+    "sweep-report",
     "reproduce",
     "report",
 }

@@ -198,6 +198,12 @@ def test_sweep_cli_local(tmp_path, capsys):
         assert len(row["items@[1,0]"].split("/")) == 2
     summary = json.loads((tmp_path / "sweep.json").read_text())
     assert summary["preferences"] == [[1.0, 0.0], [0.5, 0.5]] and summary["preset"] == "thesis"
+    # the report reads the sweep's own files: one seed per arm, so no interval and no test
+    assert main(["sweep-report", str(tmp_path), "--out", str(tmp_path / "report")]) == 0
+    report = (tmp_path / "report" / "report.md").read_text()
+    film = next(ln for ln in report.splitlines() if ln.startswith("| `ent_coef=0.02` | 1 |"))
+    assert f"{100 * float(rows[1]['fraction@[1,0]']):.1f}" in film
+    assert "| `ent_coef=0.02` | mean | " in report and "--grid ent_coef=0,0.02" in report
     # the fraction of a run is its evaluation against the optimum of the same episodes
     from gpbppo.evaluation.paired import evaluation_optimum, paired_fraction
     from gpbppo.policy import load_policy

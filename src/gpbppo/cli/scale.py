@@ -1,4 +1,5 @@
-"""``gpbppo sweep`` and the backend options shared with ``gpbppo reproduce``.
+"""``gpbppo sweep``, ``gpbppo sweep-report`` and the backend options shared with
+``gpbppo reproduce``.
 
 A sweep's ``--grid FIELD=V1,V2`` and ``--set FIELD=VALUE`` read each value with the grammar of
 ``gpbppo train --set`` (``cli.fields``).
@@ -7,6 +8,7 @@ A sweep's ``--grid FIELD=V1,V2`` and ``--set FIELD=VALUE`` read each value with 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from gpbppo.cli.common import HelpFormatter, episodes, integer, number, seed
 from gpbppo.cli.fields import (
@@ -135,8 +137,22 @@ def _with_spread(point: dict, column: str) -> str:
     return f"{point[column]:.1%}" + (f" ± {std:.1%}" if std is not None else "")
 
 
+def cmd_sweep_report(args: argparse.Namespace) -> int:
+    from gpbppo.scale.sweep_report import write_sweep_report
+
+    path = write_sweep_report(
+        [Path(d) for d in args.dirs],
+        Path(args.out),
+        title=args.title,
+        baseline=args.baseline,
+        notes=args.note,
+    )
+    print(f"report: {path}")
+    return 0
+
+
 def add_parser(sub) -> None:
-    """Add ``sweep`` to the ``gpbppo`` subparsers."""
+    """Add ``sweep`` and ``sweep-report`` to the ``gpbppo`` subparsers."""
     s = sub.add_parser(
         "sweep",
         help="train and evaluate a grid of config values x seeds (Ray or in process)",
@@ -184,3 +200,26 @@ def add_parser(sub) -> None:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     add_backend_options(s)
     s.set_defaults(func=cmd_sweep)
+
+    r = sub.add_parser(
+        "sweep-report",
+        help="one table with confidence intervals of the arms of finished sweeps",
+        description="Write OUT/report.md, OUT/arms.csv and OUT/figures/ from the sweep.json "
+        "and sweep.csv of one or more sweeps: per arm (a grid point), over its seeds, the "
+        "mean and 95% t interval of the paired fraction of the optimum (on average, at the "
+        "worst preference, at each one) and the items of objectives a preference gives no "
+        "weight; each arm against a baseline (Welch's t-test, Holm-adjusted); the commands.",
+        formatter_class=HelpFormatter,
+    )
+    r.add_argument("dirs", nargs="+", metavar="DIR", help="sweep directories (--out of sweep)")
+    r.add_argument("--out", required=True, help="report directory")
+    r.add_argument("--title", default="Ablation")
+    r.add_argument(
+        "--baseline",
+        default=None,
+        metavar="ARM",
+        help="the arm the others are compared with (default: the first); with several "
+        "sweeps an arm is FOLDER/POINT",
+    )
+    r.add_argument("--note", action="append", help="a line under the title (repeatable)")
+    r.set_defaults(func=cmd_sweep_report)
