@@ -147,7 +147,7 @@ def training_flops_per_step(ppo, runner) -> float:
     rollout step (policy forward + env step) ``num_steps`` times, the bootstrap value pass
     over the rollout, and the minibatch gradient step ``num_epochs * num_minibatches`` times.
     """
-    from gpbppo.ppo.train import Minibatch
+    from gpbppo.ppo.state import Minibatch
 
     c = ppo.config
     k = ppo.env.num_objectives

@@ -48,7 +48,8 @@ from gpbppo.files import atomic_write_bytes, atomic_write_text, clean_stale_temp
 from gpbppo.policy import Policy, config_from_header, load_policy, policy_from_params
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.ppo.factory import make_trainer
-from gpbppo.ppo.train import LATER_FIELDS, PPO, RunnerState, later_field_defaults
+from gpbppo.ppo.state import LATER_FIELDS, RunnerState, later_field_defaults
+from gpbppo.ppo.train import PPO
 
 RUN_FILE = "run.json"
 MAX_RUN_FILE_BYTES = 1 << 20

@@ -12,7 +12,7 @@ from gpbppo.cli.fields import parse_value
 from gpbppo.networks import layer_names
 from gpbppo.ppo import PPO, PPOConfig
 from gpbppo.ppo.losses import gae
-from gpbppo.ppo.train import Relabel
+from gpbppo.ppo.state import Relabel
 
 
 def reference_vtrace(rewards, values, next_values, terminated, done, gamma, lam, rho):

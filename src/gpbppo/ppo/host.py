@@ -24,7 +24,8 @@ import numpy as np
 
 from gpbppo.envs.kinds import HOST
 from gpbppo.envs.mo_gym import HostVectorEnv
-from gpbppo.ppo.train import PPO, RunnerState, Transition
+from gpbppo.ppo.state import RunnerState, Transition
+from gpbppo.ppo.train import PPO
 
 
 @dataclass(frozen=True, eq=False)
