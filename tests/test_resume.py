@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import TINY as TINY_BASE
 
-from gpbppo.checkpoint import latest_checkpoint, list_checkpoints, read_checkpoint
+from gpbppo.checkpoint import checkpoint_name, latest_checkpoint, list_checkpoints, read_checkpoint
 from gpbppo.policy import load_policy
 from gpbppo.ppo import PPOConfig
 from gpbppo.training import TrainingDiverged, train
@@ -199,3 +199,43 @@ def test_a_new_run_of_another_config_is_refused_unless_forced(reference, tmp_pat
     with pytest.raises(RunDirError, match="--force"):
         train(PPOConfig(**TINY), seed=6, out=copy, progress=False)
     assert metrics_without_timing(copy) == metrics_without_timing(reference)
+
+
+def test_a_stack_of_runs_killed_part_way_resumes_from_its_checkpoints(tmp_path, monkeypatch):
+    """``train_seeds`` (a sweep's task) interrupted after its first chunk: the rerun goes on
+    from each run's checkpoint, not from update 0, and ends where an uninterrupted stack ends."""
+    from gpbppo import training
+    from gpbppo.ppo.train import PPO
+
+    config, seeds = PPOConfig(**TINY), [3, 4]
+    whole = [tmp_path / "whole" / str(s) for s in seeds]
+    training.train_seeds(config, seeds, whole, chunk_updates=8, progress=False)
+
+    run_many, calls = PPO.run_many, []
+
+    def killed_after_one_chunk(self, runners, n):
+        calls.append(n)
+        if len(calls) > 1:
+            raise KeyboardInterrupt  # the kill, after the first chunk's checkpoints
+        return run_many(self, runners, n)
+
+    parts = [tmp_path / "parts" / str(s) for s in seeds]
+    monkeypatch.setattr(PPO, "run_many", killed_after_one_chunk)
+    with pytest.raises(KeyboardInterrupt):
+        training.train_seeds(config, seeds, parts, chunk_updates=8, progress=False)
+    first = checkpoint_name(8 * config.batch_size)
+    assert [latest_checkpoint(p).name for p in parts] == [first, first]
+
+    calls.clear()
+    monkeypatch.setattr(
+        PPO, "run_many", lambda self, r, n: (calls.append(n), run_many(self, r, n))[1]
+    )
+    monkeypatch.setattr(PPO, "init_many", lambda *a, **k: pytest.fail("started again from 0"))
+    training.train_seeds(config, seeds, parts, chunk_updates=8, progress=False)
+    assert sum(calls) == config.num_updates - 8
+    for done, part in zip(whole, parts, strict=True):
+        a, b = final_arrays(done), final_arrays(part)
+        assert a.keys() == b.keys()
+        for name in a:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+        assert metrics_without_timing(done) == metrics_without_timing(part)

@@ -450,7 +450,8 @@ def train_many(
 
     Run ``i`` trains at ``preferences[i]`` from key ``fold_in(PRNGKey(seed), i)`` and writes
     its own run directory ``outs[i]`` (checkpoints of its slice of the stacked state). A rerun
-    skips runs that are already finished.
+    skips runs that are already finished and resumes a stack killed part-way from its runs'
+    checkpoints (``_resume_stacked``).
     """
     if len(preferences) != len(outs):
         raise ValueError(f"{len(preferences)} preferences but {len(outs)} run directories")
@@ -470,7 +471,8 @@ def train_seeds(
 ) -> list[Policy]:
     """One config (GPB PPO, or standard PPO if ``config.preference`` is set) at several seeds
     as one vmapped program: run ``i`` starts from ``PRNGKey(seeds[i])`` and writes ``outs[i]``.
-    A rerun skips runs that are already finished."""
+    A rerun skips runs that are already finished and resumes a stack killed part-way from its
+    runs' checkpoints (``_resume_stacked``)."""
     if len(seeds) != len(outs):
         raise ValueError(f"{len(seeds)} seeds but {len(outs)} run directories")
     keys = [jax.random.PRNGKey(s) for s in seeds]
@@ -496,6 +498,33 @@ def _train_stacked(
         return _train_stacked_locked(configs, keys, seeds, outs, chunk_updates, keep, progress)
 
 
+def _resume_stacked(
+    ppo: PPO,
+    configs: list[PPOConfig],
+    keys: list[jax.Array],
+    seeds: list[int],
+    outs: list[str | Path],
+    metas: list[dict | None],
+) -> tuple[RunnerState, int]:
+    """The stacked runners to train and the update they are at: each run's newest checkpoint
+    when every run of the stack has one of its own config and seed at the same update (a
+    stack killed part-way, e.g. a sweep task at the end of a session), else fresh runners
+    from ``keys`` at update 0. Metric lines newer than the checkpoints are dropped."""
+    updates = {meta.get("update") for meta in metas if meta is not None}
+    resumable = (
+        all(meta is not None for meta in metas)
+        and len(updates) == 1
+        and all(_same_run(m, c, s) for m, c, s in zip(metas, configs, seeds, strict=True))
+    )
+    if not resumable:
+        return ppo.init_many(keys, [c.preference for c in configs]), 0
+    runners = [_restore(Path(out), ppo)[0] for out in outs]
+    update = int(runners[0].update)
+    for out in outs:
+        _truncate_metrics(Path(out) / METRICS_FILE, update)
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *runners), update
+
+
 def _train_stacked_locked(
     configs: list[PPOConfig],
     keys: list[jax.Array],
@@ -508,19 +537,18 @@ def _train_stacked_locked(
     """``_train_stacked`` in run directories already locked."""
     ppo = make_trainer(configs[0])
     total = ppo.config.num_updates
-    finished = []
+    metas = []
     for out in outs:
         try:  # the header alone says whether the run finished
-            _, meta = read_latest_checkpoint(Path(out), lambda file, meta, arrays: meta)
-            finished.append(meta.get("update") == total)
+            metas.append(read_latest_checkpoint(Path(out), lambda file, meta, arrays: meta)[1])
         except ValueError:
-            finished.append(False)
-    if not all(finished):
-        runners = ppo.init_many(keys, [c.preference for c in configs])
+            metas.append(None)
+    if not all(meta is not None and meta.get("update") == total for meta in metas):
+        runners, done = _resume_stacked(ppo, configs, keys, seeds, outs, metas)
         chunk = chunk_length(total, chunk_updates)
-        done = 0
         with tqdm(
             total=total * ppo.config.batch_size * len(outs),
+            initial=done * ppo.config.batch_size * len(outs),
             unit="step",
             unit_scale=True,
             disable=not progress,
@@ -528,7 +556,9 @@ def _train_stacked_locked(
             dynamic_ncols=True,
         ) as bar:
             while done < total:
-                n = min(chunk, total - done)
+                # chunk ends at multiples of `chunk` from update 0, as in `_train`: a resumed
+                # stack runs the same programs as an uninterrupted one
+                n = min(chunk - done % chunk, total - done)
                 runners, metrics = ppo.run_many(runners, n)
                 for i, out in enumerate(outs):
                     run_dir = Path(out)

@@ -159,7 +159,8 @@ def add_parser(sub) -> None:
         description="Train every point of a grid of config values at every seed and "
         "evaluate it at the selected preferences; each block of seeds is one task (one "
         "vmapped program), run on Ray (embedded by default) or in process. Finished tasks "
-        "are skipped on a rerun; a task that fails after its retries is reported by name.",
+        "are skipped on a rerun and a task killed part-way goes on from its runs' "
+        "checkpoints; a task that fails after its retries is reported by name.",
         epilog=fields_epilog(
             set(SWEEP_FLAGS), "config fields for --grid FIELD=V1,V2,... and --set FIELD=VALUE:"
         ),
