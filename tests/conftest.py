@@ -92,7 +92,12 @@ def isolated_home_and_temp(tmp_path_factory):
     # pytest's temporary folder, so each run starts empty and nothing outlives it.
     cache = base / "jax-cache"
     patch.setenv(compilation_cache.ENV_VAR, str(cache))
-    compilation_cache.enable(cache)
+    compilation_cache.enable(cache)  # JAX is imported: this sets its config, not its variables
+    # ... so JAX's own variables too, for processes that never call enable() (Ray workers)
+    patch.setenv("JAX_COMPILATION_CACHE_DIR", str(cache))
+    patch.setenv(
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", str(compilation_cache.MIN_COMPILE_TIME_SECS)
+    )
     folders["GPBPPO_COMPILATION_CACHE"] = cache
     yield folders
     patch.undo()
