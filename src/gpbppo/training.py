@@ -552,7 +552,7 @@ def _train_stacked_locked(
             unit="step",
             unit_scale=True,
             disable=not progress,
-            desc=f"train {len(outs)} runs",
+            desc="train" if len(outs) == 1 else f"train {len(outs)} runs",
             dynamic_ncols=True,
         ) as bar:
             while done < total:

@@ -107,8 +107,11 @@ SWEEP = dict(
 )  # one task per point: its two seeds vmapped in one program
 
 
-def test_sweep_reports_a_failed_task_and_never_redoes_a_finished_one(tmp_path):
-    summary = sweep(out=tmp_path / "local", backend=LocalBackend(retries=1), **SWEEP)
+def test_sweep_reports_a_failed_task_and_never_redoes_a_finished_one(tmp_path, capsys):
+    shown = {**SWEEP, "progress": True}
+    summary = sweep(out=tmp_path / "local", backend=LocalBackend(retries=1), **shown)
+    bars = capsys.readouterr().err
+    assert "tasks:" in bars and "train 2 runs:" in bars  # a task's training shows its bar
     assert [r["seed"] for r in _rows(tmp_path / "local")] == ["0", "1"]  # the healthy point
     assert list(summary["failed"]) == ["learning_rate=1e+12/seeds=0+1"]
     assert "TrainingDiverged" in summary["failed"]["learning_rate=1e+12/seeds=0+1"]

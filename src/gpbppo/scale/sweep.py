@@ -46,10 +46,12 @@ def train_and_evaluate(
     episodes: int,
     eval_seed: int,
     preferences: list[list[float]] | None = None,
+    progress: bool = False,
 ) -> list[dict]:
     """One task: train ``seeds`` of ``config`` in one program, evaluate each at
     ``preferences`` (default: the selected ones of docs/spec.md §4.2), write ``eval.json`` in
-    each run directory; returns the rows.
+    each run directory; returns the rows. ``progress``: the training's progress bar (the
+    sweep shows it for tasks run in its own process).
 
     On the gathering grids a row also pairs every episode with the exact optimum of its layout
     (``evaluation.paired``): per preference the paired fraction of the optimum, its standard
@@ -59,7 +61,7 @@ def train_and_evaluate(
     from gpbppo.training import train_seeds
 
     cfg = PPOConfig.from_dict(config)
-    policies = train_seeds(cfg, seeds, [Path(o) / "run" for o in outs], progress=False)
+    policies = train_seeds(cfg, seeds, [Path(o) / "run" for o in outs], progress=progress)
     k = policies[0].num_objectives
     prefs = np.asarray(preferences or SELECTED_PREFERENCES[k], np.float32)
     rows = []
@@ -148,6 +150,9 @@ def sweep(
                         "episodes": episodes,
                         "eval_seed": 0,
                         "preferences": preferences,
+                        # the training's bar under the tasks' one, in this process only (a
+                        # Ray worker's bars would arrive as interleaved log lines)
+                        "progress": progress and backend.name == "local",
                     },
                     tuple(Path(o) / EVAL_FILE for o in outs),
                 )
