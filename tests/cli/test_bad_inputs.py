@@ -581,3 +581,21 @@ def test_stacked_training_takes_each_run_directory_lock(many, tmp_path):
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_a_rollout_larger_than_the_devices_memory_is_one_line(monkeypatch, tmp_path):
+    """Each field within its limit, the whole over the device's memory (here made 1 GiB):
+    refused when the trainer is built, before any work, not by XLA's allocator or the OOM
+    killer. 4,096 x 1,024 transitions of two 8x8x4 float32 observations: 8 GiB at least."""
+    from gpbppo.ppo import train as trainer
+
+    monkeypatch.setattr(trainer, "memory_bytes", lambda: 2**30)
+    argv = ["train", "--num-envs", "4096", "--set", "num_steps=1024", "--steps", "4194304"]
+    code, err = run_case([*argv, "--out", str(tmp_path / "x")])
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert "4,096 x 1,024 transitions needs at least 8.0 GiB" in lines[0]
+    assert "more than the 1.0 GiB of this device's memory" in lines[0]
+    assert not list(tmp_path.glob("x/checkpoints/*"))
+    monkeypatch.setattr(trainer, "memory_bytes", lambda: None)  # unknown: not refused
+    assert trainer.check_rollout_memory(PPOConfig(num_envs=4096, num_steps=1024), (8, 8, 4)) is None

@@ -16,6 +16,7 @@ many runs at once.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, ClassVar
@@ -68,6 +69,37 @@ def explained_variance(values: jax.Array, returns: jax.Array) -> jax.Array:
     return jnp.where(var_returns > 0, 1.0 - ratio, 0.0)
 
 
+def memory_bytes() -> int | None:
+    """The memory of the device the trainer runs on: an accelerator's own (its allocator's
+    limit), else the host's physical memory; None where neither can be read."""
+    device = jax.devices()[0]
+    if device.platform != "cpu":
+        stats = device.memory_stats() or {}
+        return stats.get("bytes_limit")
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_rollout_memory(config: PPOConfig, observation_shape: tuple[int, ...]) -> None:
+    """Refuse, with a ``ValueError`` naming the fields, a config whose rollout alone cannot fit
+    in the device's memory (``memory_bytes``): ``num_envs x num_steps`` transitions each hold
+    two float32 observations (the one acted on and the one reached). That is a lower bound of
+    what an update allocates, so a config refused here could never have trained; without the
+    check, XLA's allocation fails or the system kills the process, with no word of why."""
+    available = memory_bytes()
+    transitions = config.num_envs * config.num_steps
+    needed = transitions * 2 * 4 * int(np.prod(observation_shape))
+    if available is not None and needed > available:
+        raise ValueError(
+            f"config: the rollout of num_envs x num_steps = {config.num_envs:,} x "
+            f"{config.num_steps:,} transitions needs at least {needed / 2**30:,.1f} GiB, more "
+            f"than the {available / 2**30:,.1f} GiB of this device's memory; lower num_envs "
+            "or num_steps"
+        )
+
+
 @dataclass(frozen=True, eq=False)
 class PPO:
     """The trainer for one configuration; its methods are pure functions of JAX values.
@@ -85,6 +117,7 @@ class PPO:
 
     def __post_init__(self):
         self.config.validate(self.env.num_objectives)
+        check_rollout_memory(self.config, self.env.observation_shape)
 
     @classmethod
     def create(cls, config: PPOConfig) -> PPO:
