@@ -192,6 +192,25 @@ def test_the_lock_names_its_holder_and_dies_with_it(tmp_path):
     assert (tmp_path / ".lock").read_text() == ""
 
 
+def test_a_run_refused_before_its_first_file_leaves_no_folder(tmp_path, capsys):
+    """The run directory the lock created goes again when nothing but the lock was written
+    (a preference the environment does not take is refused once the trainer builds it); a
+    folder that existed before, or holds anything else, stays."""
+    from gpbppo.cli import main
+
+    argv = ["train", "--preference", "0.2,0.3,0.5", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path / "new" / "run")]) == 2
+    assert "has 3 entries" in capsys.readouterr().err
+    assert not (tmp_path / "new" / "run").exists()
+    (tmp_path / "mine").mkdir()
+    with run_lock(tmp_path / "mine"):
+        pass
+    assert (tmp_path / "mine").is_dir()
+    with run_lock(tmp_path / "kept") as folder:
+        (folder / "notes.txt").write_text("written")
+    assert (tmp_path / "kept" / "notes.txt").exists()
+
+
 # ---------------------------------------------------------------------------------------------
 # one run per directory, through `gpbppo train`
 

@@ -118,8 +118,11 @@ _HELD: dict[str, list[int]] = {}
 @contextlib.contextmanager
 def run_lock(folder: Path) -> Iterator[Path]:
     """Hold ``folder/.lock`` exclusively for the duration; ``RunLocked`` if another process
-    holds it. Re-entrant within one process. The folder is created if needed."""
+    holds it. Re-entrant within one process. The folder is created if needed, and removed
+    again if nothing but the lock was written into it (a run refused before its first file,
+    e.g. a preference the environment does not take, leaves no folder behind)."""
     folder = Path(folder)
+    created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     key = os.path.realpath(folder)
     if key in _HELD:
@@ -151,4 +154,7 @@ def run_lock(folder: Path) -> Iterator[Path]:
         _HELD.pop(key, None)
         with contextlib.suppress(OSError):
             os.ftruncate(fd, 0)  # no stale PID for the next reader
+            if created and [p.name for p in folder.iterdir()] == [LOCK_FILE]:
+                lock.unlink()  # still ours: a process opening it now gets a new file
+                folder.rmdir()
         os.close(fd)  # releases the flock
