@@ -98,7 +98,6 @@ def isolated_home_and_temp(tmp_path_factory):
     patch.setenv(
         "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", str(compilation_cache.MIN_COMPILE_TIME_SECS)
     )
-    folders["GPBPPO_COMPILATION_CACHE"] = cache
     yield folders
     patch.undo()
     tempfile.tempdir = None

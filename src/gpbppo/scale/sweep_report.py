@@ -68,7 +68,7 @@ def load_arms(sweep_dirs: list[Path]) -> tuple[list[dict], list[dict]]:
             if row.get("mean_fraction") in (None, ""):
                 raise ValueError(f"{rows_path}: no paired optimum (a gathering grid's sweep?)")
             name = row["point"] if len(sweep_dirs) == 1 else f"{folder.name}/{row['point']}"
-            arms.setdefault(name, {"arm": name, "sweep": str(folder), "rows": []})
+            arms.setdefault(name, {"arm": name, "rows": []})
             arms[name]["rows"].append(row)
     return list(arms.values()), sweeps
 
@@ -222,7 +222,8 @@ def write_sweep_report(
     figure = plots.plot_arms(arms_csv, out / "figures" / "fraction_by_preference.png")
 
     lines = [f"# {title}", ""]
-    lines += [*(notes or []), ""] if notes else []
+    if notes:
+        lines += [*notes, ""]
     lines += [
         "Paired fraction of the exact optimum of the episodes played (%), mean over seeds ± the "
         f"half-width of its {CONFIDENCE:.0%} t interval over seeds; *0-weight items*: items "
