@@ -84,6 +84,48 @@ def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
         assert alone["optimum_items_mean"] == pytest.approx(row["optimum_items_mean"])
 
 
+def test_evaluate_against_the_thesis_objectives_optimum(trained, capsys):
+    """``--discounted-optimum``: the thesis' objective's optimum on the same episodes, which
+    ``gpbppo optimum --discounted`` at the run's gamma gives alone; a run that observed time
+    is refused (it learned another objective)."""
+    prefs = ["--preference", "0.7,0.3", "--preference", "1,0", "--episodes", "12"]
+    assert main(["evaluate", str(trained), *prefs, "--discounted-optimum", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["results"]
+    for row in rows:
+        own = row["discounted_optimum_mean"]
+        assert 0 < own <= row["optimum_mean"] + 1e-9
+        assert row["discounted_optimum_fraction"] == pytest.approx(own / row["optimum_mean"])
+        assert row["fraction_of_discounted_optimum"] == pytest.approx(row["return_mean"] / own)
+        assert row["fraction_of_discounted_optimum_se"] >= 0
+    args = ["optimum", *prefs, "--discounted", "0.995", "--json"]  # the run's gamma (thesis)
+    assert main(args) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["discounted_gamma"] == 0.995
+    for row, alone in zip(rows, report["results"], strict=True):
+        assert alone["discounted_optimum_mean"] == pytest.approx(row["discounted_optimum_mean"])
+        assert alone["discounted_optimum_fraction_se"] >= 0
+    assert main(["evaluate", str(trained), *prefs, "--discounted-optimum"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "cap %" in lines[1] and "% of cap" in lines[1] and lines[-1].startswith("cap:")
+    assert main(["optimum", *prefs, "--discounted", "0.995"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "thesis objective" in lines[1] and lines[-2].startswith("thesis objective:")
+
+
+def test_discounted_optimum_refuses_a_run_that_observed_time(tmp_path, capsys):
+    out = tmp_path / "timed"
+    args = ["train", "--steps", "512", "--set", "observe_time=true", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(out), "--episodes", "2", "--discounted-optimum"]) == 2
+    err = capsys.readouterr().err
+    assert "observes time" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as refused:
+        main(["optimum", "--discounted", "1"])
+    assert refused.value.code == 2
+    assert "expected a number in (0, 1)" in capsys.readouterr().err
+
+
 def test_optimum_table_and_its_errors(capsys):
     args = ["optimum", "--preference", "0.5,0.5", "--preference", "0,1", "--episodes", "10"]
     assert main(args) == 0

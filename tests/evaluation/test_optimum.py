@@ -235,6 +235,103 @@ def test_matches_exhaustive_search_on_tiny_layouts(seed):
         assert plans.num_steps[0] <= horizon
 
 
+def discounted_value_iteration(env, params, agent, items, gamma, score) -> float:
+    """The best infinite-horizon discounted return ``sum_t gamma^t w . r_t`` from the layout,
+    by value iteration over every (cell, items left) state, each action stepped by the real
+    environment: the thesis' objective, solved without the programme's model of it."""
+    cells = [(r, c) for r in range(env.height) for c in range(env.width)]
+    item_cells = list(zip(*np.nonzero(items), strict=True))
+    subsets = range(1 << len(item_cells))
+
+    def grid_of(subset):
+        grid = np.zeros_like(items)
+        for bit, (r, c) in enumerate(item_cells):
+            if subset >> bit & 1:
+                grid[r, c] = items[r, c]
+        return grid
+
+    states = [(cell, subset) for cell in cells for subset in subsets]
+    index = {state: i for i, state in enumerate(states)}
+    pos = np.repeat(np.array([cell for cell, _ in states], np.int32), 8, axis=0)
+    grid = np.repeat(np.stack([grid_of(subset) for _, subset in states]), 8, axis=0)
+    actions = np.tile(np.arange(8, dtype=np.int32), len(states))
+    new_pos, new_items, reward = (
+        np.asarray(x) for x in step_batch(env, pos, grid, actions, params)
+    )
+    gains = gain(np.asarray(reward, np.float64), new_pos, params, score).reshape(-1, 8)
+    following = np.array(
+        [
+            index[
+                (
+                    tuple(int(v) for v in p),
+                    sum(1 << b for b, (r, c) in enumerate(item_cells) if g[r, c]),
+                )
+            ]
+            for p, g in zip(new_pos, new_items, strict=True)
+        ]
+    ).reshape(-1, 8)
+    values = np.zeros(len(states))
+    for _ in range(20_000):
+        updated = (gains + gamma * values[following]).max(1)
+        if np.abs(updated - values).max() < 1e-12:
+            break
+        values = updated
+    return float(values[index[(tuple(agent), len(list(subsets)) - 1)]])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_thesis_objective_plan_matches_value_iteration(seed):
+    """With ``gamma``, the plans are those of the infinite-horizon discounted objective
+    (docs/spec.md §5.4): replayed in full they earn the value iteration's optimum of that
+    objective, and their return is what the first ``T`` of their steps collect, never more
+    than the optimum."""
+    rng = np.random.default_rng(100 + seed)
+    height, width = [(4, 4), (3, 5)][seed % 2]
+    kinds = [0, 1, 1, 0] if seed % 2 else [0, 1, 2]
+    k = max(kinds) + 1
+    walls, agent, items = random_layout(rng, height, width, kinds, wall_fraction=0.2)
+    regions = (np.arange(width) * 2 // width)[None].repeat(height, 0)
+    env, params = tiny_env(walls, k, regions)
+    if seed % 4 == 3:
+        score = {"region_preferences": [random_preference(rng, k) for _ in range(2)]}
+    else:
+        score = {"preferences": random_preference(rng, k)}
+    gamma = [0.9, 0.995][seed % 2]
+    full = solve(env, params, agent, items, 60, {**score, "gamma": gamma})  # every item in time
+    discounted = 0.0
+    pos, grid = np.asarray(agent, np.int32)[None], np.asarray(items, np.int32)[None]
+    for t, action in enumerate(full.actions[0][full.actions[0] >= 0]):
+        step = step_batch(env, pos, grid, np.asarray([action], np.int32), params)
+        pos, grid, reward = (np.asarray(x) for x in step)
+        discounted += gamma**t * float(gain(np.asarray(reward, np.float64), pos, params, score)[0])
+    expected = discounted_value_iteration(env, params, agent, items, gamma, score)
+    assert discounted == pytest.approx(expected, rel=1e-5, abs=1e-9)
+    for horizon in (0, 3, 6):
+        plans = solve(env, params, agent, items, horizon, {**score, "gamma": gamma})
+        total, counts = replay(env, params, agent, items, plans.actions[0], score)
+        assert plans.returns[0] == pytest.approx(total, abs=1e-9)
+        np.testing.assert_array_equal(counts, plans.objective_counts[0])
+        assert plans.num_steps[0] <= horizon
+        assert (
+            plans.returns[0] <= solve(env, params, agent, items, horizon, score).returns[0] + 1e-9
+        )
+
+
+def test_the_thesis_objective_caps_below_the_optimum_on_gather_2obj():
+    """docs/spec.md §5.4's figures: at [0.7,0.3] the thesis' objective's plans reach about 96%
+    of the optimum of the same layouts, at [1,0] above 99%; a nonsense gamma is refused."""
+    env, params = gpbppo.make("gather-2obj")
+    keys = scenario_reset_keys(jax.random.PRNGKey(4), 100)
+    for w, low, high in [([0.7, 0.3], 0.94, 0.98), ([1.0, 0.0], 0.985, 1.0)]:
+        optimum = optimum_of_episodes(env, params, keys, w).returns
+        own = optimum_of_episodes(env, params, keys, w, gamma=0.995).returns
+        assert (own <= optimum + 1e-9).all()
+        assert low < own.mean() / optimum.mean() < high
+    for gamma in (0.0, 1.0, -0.5):
+        with pytest.raises(ValueError, match="gamma must be in"):
+            optimum_of_episodes(env, params, keys, [0.5, 0.5], gamma=gamma)
+
+
 # ------------------------------------------------------------------------ on the presets
 @pytest.mark.parametrize(
     "env_id, score, horizon, episodes",

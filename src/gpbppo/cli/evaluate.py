@@ -25,24 +25,42 @@ QUALITY_NOTE = (
 )
 
 
-def evaluation_rows(policy, prefs, episodes: int, seed: int, greedy: bool, progress: bool):
+def evaluation_rows(
+    policy,
+    prefs,
+    episodes: int,
+    seed: int,
+    greedy: bool,
+    progress: bool,
+    discounted: bool = False,
+):
     """``evaluate(...).summary()`` with, per preference, the optimum of the very episodes
     played and the paired fraction of it reached (``evaluation.paired.paired_summary``), the
     docs/spec.md §5.2 ceiling and the fraction of it (``None`` where none is tabulated; kept
     for old readers of ``--json``) and the thesis' GPB PPO figure (``None`` where there is
-    none)."""
+    none). ``discounted``: also the optimum of the thesis' objective at the policy's own
+    gamma (docs/spec.md §5.4) and the fractions against it (``paired_summary``); a policy
+    that observed time did not learn that objective, and is refused."""
     import jax
 
     from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
     from gpbppo.evaluation.rollout import evaluate
     from gpbppo.reference import ceiling, thesis_gpb
 
+    if discounted and policy.config.observe_time:
+        raise ValueError(
+            "--discounted-optimum: this run observes time (observe_time), so it was not "
+            "trained on the thesis' infinite-horizon objective whose optimum that is"
+        )
     key = jax.random.PRNGKey(seed)
     results = evaluate(policy, prefs, episodes, key, greedy=greedy, progress=progress)
     rows = results.summary()
     optimum = evaluation_optimum(policy, results, key)
+    own = None
+    if discounted and optimum is not None:
+        own = evaluation_optimum(policy, results, key, gamma=policy.config.gamma)
     if optimum is not None:
-        for row, paired in zip(rows, paired_summary(results, optimum), strict=True):
+        for row, paired in zip(rows, paired_summary(results, optimum, own), strict=True):
             row.update(paired)
     for row in rows:
         bound = ceiling(policy.env_id, row["preference"])
@@ -62,22 +80,38 @@ def _percent(fraction, se=None) -> str:
 def print_table(rows: list[dict]) -> None:
     """``evaluation_rows`` as a table: one line per preference (the return's mean ± std, the
     mean optimum of the same episodes, the paired % of it ± its standard error, the mean
-    items collected per objective and the thesis' GPB PPO figure)."""
+    items collected per objective and the thesis' GPB PPO figure); with the thesis'
+    objective's optimum in the rows (``discounted``), its % of the optimum and the policy's
+    paired % of it as well."""
     from gpbppo.preferences import format_preference
 
+    discounted = bool(rows) and "discounted_optimum_mean" in rows[0]
+    extra = f" {'cap %':>6} {'% of cap':>11}" if discounted else ""
     print(
-        f"{'preference':<16} {'return':>13} {'optimum':>8} {'% optimum':>12} "
+        f"{'preference':<16} {'return':>13} {'optimum':>8} {'% optimum':>12}{extra} "
         f"{'items per objective':>20} {'thesis':>7}"
     )
     for row in rows:
         items = " ".join(f"{m:.2f}" for m in row["objective_means"])
         optimum = f"{row['optimum_mean']:.2f}" if "optimum_mean" in row else "-"
         frac = _percent(row.get("fraction_of_optimum"), row.get("fraction_of_optimum_se"))
+        if discounted:
+            cap = _percent(row["discounted_optimum_fraction"])
+            own = _percent(
+                row["fraction_of_discounted_optimum"], row["fraction_of_discounted_optimum_se"]
+            )
+            frac += f" {cap:>6} {own:>11}"
         thesis = f"{row['thesis_gpb']:.2f}" if row["thesis_gpb"] else "-"
         ret = f"{row['return_mean']:.2f} ± {row['return_std']:.2f}"
         print(
             f"{format_preference(row['preference']):<16} {ret:>13} {optimum:>8} {frac:>12} "
             f"{items:>20} {thesis:>7}"
+        )
+    if discounted:
+        print(
+            "cap: the return of the thesis' objective's optimal plans (infinite horizon, "
+            "discounted at the run's gamma, docs/spec.md §5.4) as % of the optimum; % of cap: "
+            "the policy's paired % of it"
         )
 
 
@@ -88,6 +122,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     policy = load_policy(args.run)
     if not is_gathering(policy.env_id):
+        if args.discounted_optimum:
+            raise ValueError(
+                f"--discounted-optimum is defined for the gathering grids, not {policy.env_id}"
+            )
         return _evaluate_mo(args, policy)
     args.episodes = args.episodes or 1000
     k = policy.num_objectives
@@ -98,7 +136,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if prefs is None:
             raise ValueError("give --preference for an environment without selected preferences")
     rows = evaluation_rows(
-        policy, prefs, args.episodes, args.seed, args.greedy, progress=not args.json
+        policy,
+        prefs,
+        args.episodes,
+        args.seed,
+        args.greedy,
+        progress=not args.json,
+        discounted=args.discounted_optimum,
     )
     if args.json:
         print(
@@ -223,17 +267,22 @@ def _evaluate_mo(args: argparse.Namespace, policy) -> int:
     return 0
 
 
-def optimum_rows(env_id: str, prefs, episodes: int, seed: int) -> list[dict]:
+def optimum_rows(
+    env_id: str, prefs, episodes: int, seed: int, gamma: float | None = None
+) -> list[dict]:
     """The mean optimum (± its standard error) at each preference of ``prefs (P, K)`` over
     ``episodes`` layouts per preference: the layouts ``evaluate`` draws for ``seed`` (episode
     ``e`` at the preference of index ``p``: ``optimum.evaluation_reset_keys``), so they are
     the ``optimum_mean`` of ``gpbppo evaluate --seed`` at the same preference list. Each row
-    also holds the optimal plans' mean items per objective and the seconds it took."""
+    also holds the optimal plans' mean items per objective and the seconds it took; with
+    ``gamma``, the mean return of the thesis' objective's optimal plans at that discount
+    (docs/spec.md §5.4) and their paired fraction of the optimum ± its standard error."""
     import jax
     import numpy as np
 
     from gpbppo.envs.registry import make
     from gpbppo.evaluation.optimum import evaluation_reset_keys, optimum_of_episodes, reset_states
+    from gpbppo.evaluation.paired import paired_fraction
 
     env, params = make(env_id)
     prefs = np.asarray(prefs, np.float32)
@@ -255,9 +304,21 @@ def optimum_rows(env_id: str, prefs, episodes: int, seed: int) -> list[dict]:
                 if episodes > 1
                 else None,
                 "optimum_items_mean": [float(v) for v in plans.objective_counts.mean(0)],
-                "seconds": time.perf_counter() - start,
             }
         )
+        if gamma is not None:
+            own = optimum_of_episodes(env, params, layouts, w, gamma=gamma)
+            cap = paired_fraction(own.returns, returns)
+            rows[-1].update(
+                {
+                    "discounted_optimum_mean": float(own.returns.mean()),
+                    "discounted_optimum_fraction": float(cap.fraction[0]),
+                    "discounted_optimum_fraction_se": float(cap.std_error[0])
+                    if episodes > 1
+                    else None,
+                }
+            )
+        rows[-1]["seconds"] = time.perf_counter() - start
     return rows
 
 
@@ -280,7 +341,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
     else:
         raise ValueError("give --preference for an environment without selected preferences")
     start = time.perf_counter()
-    rows = optimum_rows(env_id, prefs, args.episodes, args.seed)
+    rows = optimum_rows(env_id, prefs, args.episodes, args.seed, args.discounted)
     seconds = time.perf_counter() - start
     horizon = int(params.max_steps)
     if args.json:
@@ -289,6 +350,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
             "episodes": args.episodes,
             "seed": args.seed,
             "horizon": horizon,
+            "discounted_gamma": args.discounted,
             "seconds": seconds,
             "results": rows,
         }
@@ -298,13 +360,26 @@ def cmd_optimum(args: argparse.Namespace) -> int:
         f"{env_id}: the exact optimum (docs/spec.md §5.3) of {args.episodes} layouts per "
         f"preference, horizon {horizon} (the layouts `gpbppo evaluate --seed {args.seed}` plays)"
     )
-    print(f"{'preference':<18} {'optimum':>15} {'items per objective':>20} {'seconds':>8}")
+    own = args.discounted is not None
+    extra = f" {'thesis objective':>16} {'% optimum':>11}" if own else ""
+    print(f"{'preference':<18} {'optimum':>15}{extra} {'items per objective':>20} {'seconds':>8}")
     for row in rows:
         se = "" if row["optimum_se"] is None else f" ± {row['optimum_se']:.3f}"
         items = " ".join(f"{m:.2f}" for m in row["optimum_items_mean"])
+        cells = f"{row['optimum_mean']:>8.3f}{se:<7}"
+        if own:
+            frac = _percent(
+                row["discounted_optimum_fraction"], row["discounted_optimum_fraction_se"]
+            )
+            cells += f" {row['discounted_optimum_mean']:>16.3f} {frac:>11}"
         print(
-            f"{format_preference(row['preference']):<18} {row['optimum_mean']:>8.3f}{se:<7} "
-            f"{items:>20} {row['seconds']:>8.2f}"
+            f"{format_preference(row['preference']):<18} {cells} {items:>20} {row['seconds']:>8.2f}"
+        )
+    if own:
+        print(
+            f"thesis objective: the return within {horizon} steps of the plans optimal for the "
+            f"infinite-horizon return discounted at {args.discounted}, which a learner that "
+            "does not observe time optimises (docs/spec.md §5.4); % optimum: paired"
         )
     print(f"computed in {seconds:.1f}s")
     return 0
@@ -391,6 +466,13 @@ def add_parsers(sub) -> None:
     )
     e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--greedy", action="store_true", help="take the most likely action")
+    e.add_argument(
+        "--discounted-optimum",
+        action="store_true",
+        help="gathering grids, runs that do not observe time: also the optimum of the thesis' "
+        "objective (infinite horizon, discounted at the run's gamma; docs/spec.md §5.4), its "
+        "%% of the optimum and the policy's %% of it (gather-3obj: ~0.4 s per episode)",
+    )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
 
@@ -412,6 +494,15 @@ def add_parsers(sub) -> None:
     )
     o.add_argument("--episodes", type=episodes(), default=1000, help="layouts per preference")
     o.add_argument("--seed", type=seed, default=0)
+    o.add_argument(
+        "--discounted",
+        type=number(0.0, 1.0, low_open=True, high_open=True),
+        default=None,
+        metavar="GAMMA",
+        help="also the return of the plans optimal for the thesis' objective, the "
+        "infinite-horizon return discounted at GAMMA (e.g. 0.995; docs/spec.md §5.4), and "
+        "its paired %% of the optimum (gather-3obj: ~0.4 s per layout)",
+    )
     o.add_argument("--json", action="store_true", help="print JSON instead of a table")
     o.set_defaults(func=cmd_optimum)
 

@@ -39,6 +39,20 @@ gather-3obj episode with all 18 items in play ~0.2 s; a zero weight or the regio
 scoring leaves ~6 items and takes milliseconds. ``n`` is capped at ``MAX_ITEMS``. Negative
 values would break 2. (passing an item would cost its value) and are refused.
 
+The thesis' objective (docs/spec.md §5.4). Without time in the observation and with the
+truncation at ``T`` bootstrapped, the thesis' learner maximises the infinite-horizon
+discounted return ``sum_t gamma^t r_t`` of a stationary policy. On a layout (deterministic,
+items collected by stepping in) such a policy is an order of the items of positive value walked
+along shortest paths, collecting item ``i`` after ``a_i`` steps for ``gamma^(a_i - 1) v_i``;
+``gamma=`` gives the order of largest discounted value (``_discounted_orders``: ``V[j, U] =
+max_{i in U} gamma^d(j, i) (v_i + V[i, U - i])`` over the item ``j`` just collected and the set
+``U`` left, every reachable item included, since one beyond ``T`` still pulls the order) and
+scores it over the real ``T`` steps: the best any learner of that objective can return, its
+own cap. Passing an item on the way to another never beats visiting it first (the same steps,
+an earlier reward), so the order agrees with its walk. The table is float32 and compiled
+(XLA), ``O(2^n n^2)`` per layout: 300 gather-2obj layouts in ~2 s, ~0.4 s per gather-3obj
+layout with all 18 items in play (2-core machine, two trainings beside).
+
 ``optimum_of_episodes`` computes it for the very episodes a policy plays: it resets the
 environment with the keys ``evaluation.rollout.evaluate`` (or the shifting-preference
 scenarios) use (``evaluation_reset_keys``, ``scenario_reset_keys``), so a policy's return can
@@ -48,10 +62,11 @@ be read as a fraction of the optimum of its own episodes, paired.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
+from functools import cache, partial
 from math import comb
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv
@@ -218,6 +233,72 @@ def _held_karp(
     return best, orders
 
 
+def _discounted_orders(
+    start_dist: np.ndarray, item_dist: np.ndarray, values: np.ndarray, gamma: float
+) -> list[list[int]]:
+    """The order (item indices) of largest infinite-horizon discounted value, per layout of a
+    batch: the thesis' objective (module docstring, "The thesis' objective").
+
+    Args:
+        start_dist: ``(B, n)`` steps from the start to each item (all reachable).
+        item_dist: ``(B, n, n)`` steps from item ``i`` to item ``j``.
+        values: ``(B, n)`` positive item values.
+        gamma: the discount, in ``(0, 1)``.
+
+    Returns ``B`` orders of all ``n`` items: with positive values every item is worth
+    collecting eventually, only the order is chosen.
+    """
+    batch, n = start_dist.shape
+    if n == 0:
+        return [[] for _ in range(batch)]
+    bits = 1 << np.arange(n)
+    discount = (gamma ** item_dist.astype(np.float64)).astype(np.float32)  # (B, n, n)
+    values = np.asarray(values, np.float32)
+    table_of = _discounted_table(n)
+    orders = []
+    for b in range(batch):
+        table = np.asarray(table_of(discount[b], values[b]))  # (n, 2^n)
+        left, order = (1 << n) - 1, []
+        reach = (gamma ** start_dist[b].astype(np.float64)).astype(np.float32)
+        while left:
+            members = np.flatnonzero(left & bits)
+            gain = reach[members] * (values[b, members] + table[members, left ^ bits[members]])
+            i = int(members[np.argmax(gain)])
+            order.append(i)
+            left ^= int(bits[i])
+            reach = discount[b, i]
+        orders.append(order)
+    return orders
+
+
+@cache
+def _discounted_table(n: int):
+    """The compiled programme of ``_discounted_orders`` for ``n`` items: ``(discount (n, n),
+    values (n,)) -> table (n, 2^n)``, ``table[j, U]`` the discounted value from item ``j``
+    (just collected) with the set ``U`` left, float32.
+
+    Subset layers by size, each a fixed gather from the one below: for a set ``U`` of size
+    ``m`` (``members (L, m)``, the rest ``U - i`` of each member ``i``), ``table[j, U] =
+    max_i discount[j, i] (values[i] + table[i, U - i])``. A set of all ``n`` is only left
+    from the start, so the layers stop at ``n - 1``. Compiled by XLA, the product and the max
+    fuse: 4x faster than numpy's temporaries for ``n = 12`` (measured on the 2-core machine)."""
+    bits = 1 << np.arange(n)
+    layers = []
+    for layer in _subsets_by_size(n)[1:-1]:
+        members = np.nonzero((layer[:, None] & bits) != 0)[1].reshape(layer.size, -1)
+        layers.append((layer, members, layer[:, None] ^ bits[members]))
+
+    @jax.jit
+    def table_of(discount: jax.Array, values: jax.Array) -> jax.Array:
+        table = jnp.zeros((n, 1 << n), jnp.float32)
+        for layer, members, rest in layers:
+            gain = values[members] + table[members, rest]  # (L, m)
+            table = table.at[:, layer].set((discount[:, members] * gain[None]).max(-1))
+        return table
+
+    return table_of
+
+
 def _backtrack(f: np.ndarray, d: np.ndarray, subset: int, bits: np.ndarray) -> list[int]:
     """One order (item indices) that collects ``subset`` in ``min_j f[j, subset]`` steps, from
     one layout's table ``f (n, 2^n)`` and distances ``d (n, n)``."""
@@ -254,20 +335,25 @@ def _walk(
     items: np.ndarray,
     targets: list[int],
     counts: np.ndarray,
-) -> list[int]:
-    """Actions that visit the cells ``targets`` in order along shortest paths. ``items``
-    (flat ``(H*W,)``) is copied; ``counts (K,)`` counts the items collected on the way."""
+    max_steps: int,
+) -> tuple[list[int], list[int]]:
+    """Actions that visit the cells ``targets`` in order along shortest paths, cut after
+    ``max_steps``, and the item cells they collect. ``items`` (flat ``(H*W,)``) is copied;
+    ``counts (K,)`` counts the items collected on the way."""
     items = items.copy()
-    pos, actions = start, []
+    pos, actions, collected = start, [], []
     for target in targets:
         while pos != target:
+            if len(actions) == max_steps:
+                return actions, collected
             direction, pos = _step_towards(walls, dist, pos, target)
             if items[pos] > 0:  # a collect enters the item's cell; a move would be blocked
                 counts[items[pos] - 1] += 1
+                collected.append(pos)
                 items[pos] = 0
                 direction += 4
             actions.append(direction)
-    return actions
+    return actions, collected
 
 
 def optimal_plans(
@@ -277,8 +363,10 @@ def optimal_plans(
     item_weights: np.ndarray,
     horizon: int,
     num_objectives: int | None = None,
+    gamma: float | None = None,
 ) -> OptimalPlans:
-    """The optimal return of each of ``E`` layouts within ``horizon`` steps, with a plan.
+    """The optimal return of each of ``E`` layouts within ``horizon`` steps, with a plan; or,
+    with ``gamma``, the plan of the thesis' objective and what it returns within ``horizon``.
 
     Args:
         walls: ``(H, W)`` bool, shared by all layouts.
@@ -288,6 +376,11 @@ def optimal_plans(
             ``region_weights``); ``>= 0``, ignored on cells without an item.
         horizon: ``T``, the number of steps.
         num_objectives: ``K`` for ``objective_counts`` (default: the largest item kind).
+        gamma: None, the optimum (Held-Karp over the items within reach of ``horizon``); or
+            a discount in ``(0, 1)``: the order of largest infinite-horizon discounted value
+            over every reachable item (``_discounted_orders``), walked for ``horizon`` steps,
+            its return the values it collects in them. The thesis' learner optimises that
+            objective, so it is the best such a learner can do (docs/spec.md §5.4).
 
     Returns ``OptimalPlans`` with leading shape ``(E,)``.
     """
@@ -299,6 +392,8 @@ def optimal_plans(
     horizon = int(horizon)
     if horizon < 0:
         raise ValueError(f"horizon must be >= 0, got {horizon}")
+    if gamma is not None and not 0.0 < gamma < 1.0:
+        raise ValueError(f"gamma must be in (0, 1) for the discounted objective, got {gamma}")
     if agent_pos.shape[0] != num_layouts:
         raise ValueError(f"{agent_pos.shape[0]} agent positions for {num_layouts} layouts")
     weights = np.where(items > 0, weights, 0.0)
@@ -316,8 +411,10 @@ def optimal_plans(
     flat_items = items.reshape(num_layouts, -1)
     flat_weights = weights.reshape(num_layouts, -1)
 
-    # the items worth visiting: positive value, within T of the start (docstring, point 5)
-    wanted = (flat_weights > 0) & (reach[start] <= horizon)  # (E, H*W)
+    # the items worth visiting: positive value, within T of the start (docstring, point 5);
+    # the discounted objective knows no T: every reachable item pulls its order
+    within = dist[start] >= 0 if gamma is not None else reach[start] <= horizon
+    wanted = (flat_weights > 0) & within  # (E, H*W)
     cells = [np.flatnonzero(row) for row in wanted]
     sizes = np.array([len(c) for c in cells])
     if sizes.max(initial=0) > MAX_ITEMS:
@@ -329,8 +426,9 @@ def optimal_plans(
     orders: list[list[int]] = [[] for _ in range(num_layouts)]
     for n in map(int, np.unique(sizes)):
         group = np.flatnonzero(sizes == n)
-        # f (up to 2 bytes an entry) and the widest layer's temporaries
-        per_layout = (1 << n) * n * 2 + 16 * comb(n, n // 2) * n
+        # the table (Held-Karp's up to 2 bytes an entry, the discounted one's 8) and the
+        # widest layer's temporaries
+        per_layout = (1 << n) * n * (2 if gamma is None else 8) + 24 * comb(n, n // 2) * n
         chunk = max(1, _MEMORY_BUDGET // max(per_layout, 1))
         for first in range(0, len(group), chunk):
             index = group[first : first + chunk]
@@ -338,8 +436,11 @@ def optimal_plans(
             start_dist = reach[start[index, None], item_cells]  # (B, n)
             item_dist = reach[item_cells[:, :, None], item_cells[:, None, :]]  # (B, n, n)
             values = np.take_along_axis(flat_weights[index], item_cells, axis=1)
-            best, best_orders = _held_karp(start_dist, item_dist, values, horizon)
-            returns[index] = best
+            if gamma is None:
+                best, best_orders = _held_karp(start_dist, item_dist, values, horizon)
+                returns[index] = best
+            else:
+                best_orders = _discounted_orders(start_dist, item_dist, values, gamma)
             for e, order in zip(index, best_orders, strict=True):
                 orders[e] = [int(cells[e][i]) for i in order]
 
@@ -347,9 +448,13 @@ def optimal_plans(
     actions = np.full((num_layouts, horizon), -1, np.int32)
     num_steps = np.zeros(num_layouts, np.int32)
     for e in range(num_layouts):
-        plan = _walk(walls, dist, int(start[e]), flat_items[e], orders[e], counts[e])
+        plan, collected = _walk(
+            walls, dist, int(start[e]), flat_items[e], orders[e], counts[e], horizon
+        )
         actions[e, : len(plan)] = plan
         num_steps[e] = len(plan)
+        if gamma is not None:
+            returns[e] = flat_weights[e, collected].sum()
     return OptimalPlans(returns, counts, actions, num_steps)
 
 
@@ -423,8 +528,10 @@ def optimum_of_episodes(
     preferences=None,
     horizon: int | None = None,
     region_preferences=None,
+    gamma: float | None = None,
 ) -> OptimalPlans:
-    """The optimum of the episodes a policy played, with one optimal plan each.
+    """The optimum of the episodes a policy played, with one optimal plan each (or, with
+    ``gamma``, the plan of the thesis' objective: ``optimal_plans``).
 
     Args:
         env, params: a gathering environment (``gpbppo.make``).
@@ -437,6 +544,7 @@ def optimum_of_episodes(
         region_preferences: ``(R, K)``, one preference per region of ``params.region_map``
             (the region shift's, docs/spec.md §4.5; ``scenarios.region_preferences(env_id)`` for the
             presets): an item is worth its objective's weight in its cell's region.
+        gamma: None, or the discount of the thesis' objective (``optimal_plans``).
 
     Returns ``OptimalPlans`` with leading shape ``batch``.
     """
@@ -475,6 +583,7 @@ def optimum_of_episodes(
         weights.reshape(-1, *items.shape[-2:]),
         horizon,
         num_objectives=env.num_objectives,
+        gamma=gamma,
     )
     return OptimalPlans(
         returns=plans.returns.reshape(batch),

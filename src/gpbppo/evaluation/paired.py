@@ -79,19 +79,22 @@ def evaluation_optimum(
     key: jax.Array,
     first_index: int = 0,
     horizon: int | None = None,
+    gamma: float | None = None,
 ) -> OptimalPlans | None:
     """The optimum of the episodes ``evaluate(policy, results.preferences, E, key,
     first_index=first_index, horizon=horizon)`` played, with leading shape ``(P, E)``; None
     for an environment other than the gathering grids, where no exact optimum is defined.
 
     ``key``, ``first_index`` and ``horizon`` must be the evaluation's own: they fix its layouts.
+    With ``gamma``, the plans are those of the thesis' objective at that discount and their
+    returns within the horizon (``optimum.optimal_plans``).
     """
     if not policy.env_kind.gathering:
         return None
     num_preferences, num_episodes = results.returns.shape
     keys = evaluation_reset_keys(key, num_preferences, num_episodes, first_index)
     return optimum_of_episodes(
-        policy.env, policy.env_params, keys, results.preferences[:, None, :], horizon
+        policy.env, policy.env_params, keys, results.preferences[:, None, :], horizon, gamma=gamma
     )
 
 
@@ -101,19 +104,35 @@ def _number(value) -> float | None:
     return value if np.isfinite(value) else None
 
 
-def paired_summary(results: EpisodeResults, optimum: OptimalPlans) -> list[dict]:
+def paired_summary(
+    results: EpisodeResults, optimum: OptimalPlans, discounted: OptimalPlans | None = None
+) -> list[dict]:
     """Per preference: the optimum of the policy's own episodes and the fraction of it reached.
 
     Each row: ``preference`` (as in ``EpisodeResults.summary``), ``optimum_mean``, ``optimum_std`` (over the episodes), ``fraction_of_optimum``
     and ``fraction_of_optimum_se`` (``paired_fraction``; None where undefined), ``items_mean``
     ``(K,)`` the mean items of each objective the policy collected (its mean reward vector) and
     ``optimum_items_mean`` ``(K,)`` those of the optimal plans.
+
+    With ``discounted`` (the plans of the thesis' objective on the same episodes,
+    ``evaluation_optimum(..., gamma=)``), also ``discounted_optimum_mean`` (what they return),
+    ``discounted_optimum_fraction`` (their paired fraction of the optimum: that objective's
+    cap) and ``fraction_of_discounted_optimum`` ± ``_se`` (the policy's paired fraction of
+    them: how close it came to the best its training objective allows).
     """
     if optimum.returns.shape != results.returns.shape:
         raise ValueError(
             f"optimum of {optimum.returns.shape} episodes for results of {results.returns.shape}"
         )
     paired = paired_fraction(results.returns, optimum.returns)
+    if discounted is not None:
+        if discounted.returns.shape != results.returns.shape:
+            raise ValueError(
+                f"discounted plans of {discounted.returns.shape} episodes for results of "
+                f"{results.returns.shape}"
+            )
+        cap = paired_fraction(discounted.returns, optimum.returns)
+        own = paired_fraction(results.returns, discounted.returns)
     rows = []
     for p in range(len(results.preferences)):
         rows.append(
@@ -127,4 +146,13 @@ def paired_summary(results: EpisodeResults, optimum: OptimalPlans) -> list[dict]
                 "optimum_items_mean": [float(v) for v in optimum.objective_counts[p].mean(0)],
             }
         )
+        if discounted is not None:
+            rows[-1].update(
+                {
+                    "discounted_optimum_mean": float(discounted.returns[p].mean()),
+                    "discounted_optimum_fraction": _number(cap.fraction[p]),
+                    "fraction_of_discounted_optimum": _number(own.fraction[p]),
+                    "fraction_of_discounted_optimum_se": _number(own.std_error[p]),
+                }
+            )
     return rows
