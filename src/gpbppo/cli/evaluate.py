@@ -471,7 +471,7 @@ def add_parsers(sub) -> None:
         action="store_true",
         help="gathering grids, runs that do not observe time: also the optimum of the thesis' "
         "objective (infinite horizon, discounted at the run's gamma; docs/spec.md §5.4), its "
-        "%% of the optimum and the policy's %% of it (gather-3obj: ~0.4 s per episode)",
+        "%% of the optimum and the policy's %% of it (gather-3obj: 0.4-2 s per episode)",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
@@ -501,7 +501,7 @@ def add_parsers(sub) -> None:
         metavar="GAMMA",
         help="also the return of the plans optimal for the thesis' objective, the "
         "infinite-horizon return discounted at GAMMA (e.g. 0.995; docs/spec.md §5.4), and "
-        "its paired %% of the optimum (gather-3obj: ~0.4 s per layout)",
+        "its paired %% of the optimum (gather-3obj: 0.4-2 s per layout)",
     )
     o.add_argument("--json", action="store_true", help="print JSON instead of a table")
     o.set_defaults(func=cmd_optimum)

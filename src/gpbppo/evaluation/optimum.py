@@ -50,8 +50,8 @@ max_{i in U} gamma^d(j, i) (v_i + V[i, U - i])`` over the item ``j`` just collec
 scores it over the real ``T`` steps: the best any learner of that objective can return, its
 own cap. Passing an item on the way to another never beats visiting it first (the same steps,
 an earlier reward), so the order agrees with its walk. The table is float32 and compiled
-(XLA), ``O(2^n n^2)`` per layout: 300 gather-2obj layouts in ~2 s, ~0.4 s per gather-3obj
-layout with all 18 items in play (2-core machine, two trainings beside).
+(XLA), ``O(2^n n^2)`` per layout: 1000 gather-2obj layouts in ~20 s, 0.4-2 s per gather-3obj
+layout with all 18 items in play (2-core machine, two to three other jobs beside).
 
 ``optimum_of_episodes`` computes it for the very episodes a policy plays: it resets the
 environment with the keys ``evaluation.rollout.evaluate`` (or the shifting-preference
