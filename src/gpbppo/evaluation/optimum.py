@@ -426,9 +426,9 @@ def optimal_plans(
     orders: list[list[int]] = [[] for _ in range(num_layouts)]
     for n in map(int, np.unique(sizes)):
         group = np.flatnonzero(sizes == n)
-        # the table (Held-Karp's up to 2 bytes an entry, the discounted one's 8) and the
-        # widest layer's temporaries
-        per_layout = (1 << n) * n * (2 if gamma is None else 8) + 24 * comb(n, n // 2) * n
+        # Held-Karp's f (up to 2 bytes an entry) and the widest layer's temporaries; the
+        # discounted programme holds its table in XLA, one layout at a time
+        per_layout = (1 << n) * n * 2 + 16 * comb(n, n // 2) * n
         chunk = max(1, _MEMORY_BUDGET // max(per_layout, 1))
         for first in range(0, len(group), chunk):
             index = group[first : first + chunk]
