@@ -141,6 +141,24 @@ def random_preference(rng, k):
     return w
 
 
+def tiny_case(rng, shapes, kinds, wall_fraction):
+    """A random tiny layout with its environment (two column regions): ``(env, params,
+    agent, items, K)``."""
+    height, width = shapes
+    k = max(kinds) + 1
+    walls, agent, items = random_layout(rng, height, width, kinds, wall_fraction)
+    regions = (np.arange(width) * 2 // width)[None].repeat(height, 0)
+    env, params = tiny_env(walls, k, regions)
+    return env, params, agent, items, k
+
+
+def tiny_score(rng, k, by_region: bool) -> dict:
+    """A random scoring: one preference, or one per region (``by_region``)."""
+    if by_region:
+        return {"region_preferences": [random_preference(rng, k) for _ in range(2)]}
+    return {"preferences": random_preference(rng, k)}
+
+
 def solve(env, params, agent, items, horizon, score):
     states = EnvState(
         agent_pos=np.asarray(agent, np.int32)[None],
@@ -215,16 +233,10 @@ def test_walled_off_items_are_out_of_reach():
 @pytest.mark.parametrize("seed", range(16))
 def test_matches_exhaustive_search_on_tiny_layouts(seed):
     rng = np.random.default_rng(seed)
-    height, width = [(4, 4), (3, 5), (4, 5)][seed % 3]
+    shapes = [(4, 4), (3, 5), (4, 5)][seed % 3]
     kinds = [0, 0, 1, 1] if seed % 2 else [0, 1, 2, 1]
-    k = max(kinds) + 1
-    walls, agent, items = random_layout(rng, height, width, kinds, wall_fraction=0.25)
-    regions = (np.arange(width) * 2 // width)[None].repeat(height, 0)
-    env, params = tiny_env(walls, k, regions)
-    if seed % 4 == 3:
-        score = {"region_preferences": [random_preference(rng, k) for _ in range(2)]}
-    else:
-        score = {"preferences": random_preference(rng, k)}
+    env, params, agent, items, k = tiny_case(rng, shapes, kinds, wall_fraction=0.25)
+    score = tiny_score(rng, k, by_region=seed % 4 == 3)
     for horizon in sorted({0, 1, int(rng.integers(2, 7)), 8}):
         plans = solve(env, params, agent, items, horizon, score)
         expected = brute_force(env, params, agent, items, horizon, score)
@@ -286,16 +298,10 @@ def test_the_thesis_objective_plan_matches_value_iteration(seed):
     objective, and their return is what the first ``T`` of their steps collect, never more
     than the optimum."""
     rng = np.random.default_rng(100 + seed)
-    height, width = [(4, 4), (3, 5)][seed % 2]
+    shapes = [(4, 4), (3, 5)][seed % 2]
     kinds = [0, 1, 1, 0] if seed % 2 else [0, 1, 2]
-    k = max(kinds) + 1
-    walls, agent, items = random_layout(rng, height, width, kinds, wall_fraction=0.2)
-    regions = (np.arange(width) * 2 // width)[None].repeat(height, 0)
-    env, params = tiny_env(walls, k, regions)
-    if seed % 4 == 3:
-        score = {"region_preferences": [random_preference(rng, k) for _ in range(2)]}
-    else:
-        score = {"preferences": random_preference(rng, k)}
+    env, params, agent, items, k = tiny_case(rng, shapes, kinds, wall_fraction=0.2)
+    score = tiny_score(rng, k, by_region=seed % 4 == 3)
     gamma = [0.9, 0.995][seed % 2]
     full = solve(env, params, agent, items, 60, {**score, "gamma": gamma})  # every item in time
     discounted = 0.0
