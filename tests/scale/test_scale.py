@@ -207,6 +207,8 @@ def test_sweep_cli_local(tmp_path, capsys):
     film = next(ln for ln in report.splitlines() if ln.startswith("| `ent_coef=0.02` | 1 |"))
     assert f"{100 * float(rows[1]['fraction@[1,0]']):.1f}" in film
     assert "| `ent_coef=0.02` | mean | " in report and "--grid ent_coef=0,0.02" in report
+    # ... and names the command that made it, so it can be remade from the sweep's files
+    assert f"gpbppo sweep-report {tmp_path} --out {tmp_path / 'report'} --title Ablation" in report
     # the fraction of a run is its evaluation against the optimum of the same episodes
     from gpbppo.evaluation.paired import evaluation_optimum, paired_fraction
     from gpbppo.policy import load_policy

@@ -8,6 +8,7 @@ A sweep's ``--grid FIELD=V1,V2`` and ``--set FIELD=VALUE`` read each value with 
 from __future__ import annotations
 
 import argparse
+import shlex
 from pathlib import Path
 
 from gpbppo.cli.common import HelpFormatter, episodes, integer, number, seed
@@ -137,6 +138,17 @@ def _with_spread(point: dict, column: str) -> str:
     return f"{point[column]:.1%}" + (f" ± {std:.1%}" if std is not None else "")
 
 
+def _report_command(args: argparse.Namespace) -> str:
+    """The ``gpbppo sweep-report`` command of ``args``; its ``--note`` lines are the report's
+    opening paragraphs, so they are named rather than repeated."""
+    parts = ["gpbppo", "sweep-report", *args.dirs, "--out", args.out]
+    if args.baseline:
+        parts += ["--baseline", args.baseline]
+    parts += ["--title", args.title]
+    command = shlex.join(parts)
+    return command + (f"  # and {len(args.note)} --note (the opening lines)" if args.note else "")
+
+
 def cmd_sweep_report(args: argparse.Namespace) -> int:
     from gpbppo.scale.sweep_report import write_sweep_report
 
@@ -146,6 +158,7 @@ def cmd_sweep_report(args: argparse.Namespace) -> int:
         title=args.title,
         baseline=args.baseline,
         notes=args.note,
+        command=_report_command(args),
     )
     print(f"report: {path}")
     return 0

@@ -198,10 +198,12 @@ def write_sweep_report(
     title: str = "Ablation",
     baseline: str | None = None,
     notes: list[str] | None = None,
+    command: str | None = None,
 ) -> Path:
     """Write ``out/report.md``, ``out/arms.csv`` and ``out/figures/fraction_by_preference.png``
     from finished sweeps; returns the report's path. ``baseline``: the arm the others are
-    compared with (default: the first arm)."""
+    compared with (default: the first arm). ``command``: the command that made this report,
+    listed after the sweeps' own so that a reader can remake it from their files."""
     from gpbppo import plots
 
     arms, sweeps = load_arms(sweep_dirs)
@@ -259,6 +261,8 @@ def write_sweep_report(
             f"{len(summary.get('failed', {}))} failed task(s))"
         )
         lines.append("")
+    if command:
+        lines += ["This report:", "", "```", command, "```", ""]
     path = out / "report.md"
     atomic_write_text(path, "\n".join(lines))
     return path
