@@ -1,5 +1,6 @@
 """How the preference enters the grid network (``PPOConfig.preference_input``): the thesis'
-constant planes, a plane of item values, or FiLM."""
+constant planes, a plane of item values, or FiLM; and how the network sees the grid
+(``PPOConfig.egocentric``)."""
 
 import jax
 import jax.numpy as jnp
@@ -7,7 +8,13 @@ import numpy as np
 import pytest
 
 from gpbppo.envs.registry import make
-from gpbppo.networks import init_params, item_values, layer_names, make_network
+from gpbppo.networks import (
+    egocentric_view,
+    init_params,
+    item_values,
+    layer_names,
+    make_network,
+)
 from gpbppo.ppo import PPOConfig
 
 SMALL = dict(conv_features=(8, 8), trunk_features=16, head_features=16)
@@ -80,17 +87,50 @@ def test_thesis_default_is_planes_and_bad_values_are_refused():
         PPOConfig(preference_input="gated").validate()
 
 
-@pytest.mark.parametrize("preference_input", ["weighted", "film"])
-def test_each_input_trains_and_reloads(preference_input, tmp_path):
+@pytest.mark.parametrize("env_id", ["gather-2obj", "gather-3obj"])
+def test_egocentric_view_puts_the_agent_at_the_centre_and_each_cell_at_its_offset(env_id):
+    env, params = make(env_id)
+    for seed in range(4):
+        obs, state = env.reset(jax.random.PRNGKey(seed), params)
+        obs = np.asarray(obs)
+        height, width, channels = obs.shape
+        view = np.asarray(egocentric_view(jnp.asarray(obs)[None], env.agent_channel))[0]
+        assert view.shape == (2 * height - 1, 2 * width - 1, channels)
+        row, col = np.asarray(state.agent_pos)
+        expected = np.zeros_like(view)  # beyond the border: 0 in every plane
+        for h in range(height):
+            for w in range(width):
+                expected[h - row + height - 1, w - col + width - 1] = obs[h, w]
+        np.testing.assert_array_equal(view, expected)
+        assert view[height - 1, width - 1, env.agent_channel] == 1.0
+
+
+def test_egocentric_network_convolves_the_larger_view_and_needs_an_agent_plane():
+    env, _ = make("gather-2obj")
+    config = PPOConfig(egocentric=True, **SMALL)
+    network = make_network(config, env)
+    params = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    trunk = params["params"][layer_names(network)["trunk"]]["kernel"]
+    assert trunk.shape[0] == 15 * 15 * SMALL["conv_features"][-1]  # (2H - 1)(2W - 1) F
+    dst, _ = make("deep-sea-treasure-v0")
+    with pytest.raises(ValueError, match="egocentric needs a grid observation"):
+        make_network(PPOConfig(env_id="deep-sea-treasure-v0", egocentric=True), dst)
+
+
+@pytest.mark.parametrize(
+    "field", [("preference_input", "weighted"), ("preference_input", "film"), ("egocentric", True)]
+)
+def test_each_input_trains_and_reloads(field, tmp_path):
     from conftest import TINY
 
     from gpbppo.policy import load_policy
     from gpbppo.training import train
 
-    config = PPOConfig(**{**TINY, "preference_input": preference_input, "total_steps": 512})
+    name, value = field
+    config = PPOConfig(**{**TINY, name: value, "total_steps": 512})
     policy = train(config, seed=0, out=tmp_path / "run", progress=False)
     loaded = load_policy(tmp_path / "run")
-    assert loaded.network.preference_input == preference_input
+    assert getattr(loaded.network, name) == value
     obs, _ = policy.env.reset(jax.random.PRNGKey(0), policy.env_params)
     w = jnp.array([[1.0, 0.0]])
     np.testing.assert_array_equal(

@@ -166,6 +166,10 @@ class ActorCritic(nn.Module):
             the dense trunk: features scaled by ``1 + gamma(w)`` and shifted by ``beta(w)``.
         item_channels: ``(first, stop)`` of the observation's item planes, one per objective
             (the gathering grids': ``GatheringEnv.item_channels``); for "weighted".
+        egocentric: see the grid re-centred on the agent (``egocentric_view``) instead of as
+            it is (the thesis); the trunk then convolves a ``(2H - 1, 2W - 1)`` grid.
+        agent_channel: the observation's agent plane (``GatheringEnv.agent_channel``); for
+            ``egocentric``.
     """
 
     num_actions: int
@@ -176,10 +180,14 @@ class ActorCritic(nn.Module):
     precision: str = FLOAT32
     preference_input: str = "planes"
     item_channels: tuple[int, int] | None = None
+    egocentric: bool = False
+    agent_channel: int | None = None
 
     @nn.compact
     def __call__(self, obs: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
         batch_shape = obs.shape[:-3]
+        if self.egocentric:  # before the constant planes, which stay constant everywhere
+            obs = egocentric_view(obs, self.agent_channel)
         x = augment(obs, preference)
         if check_preference_input(self.preference_input) == WEIGHTED:
             x = jnp.concatenate([x, item_values(obs, preference, self.item_channels)], -1)
@@ -231,6 +239,35 @@ def item_values(
     items = obs[..., first:stop]
     weights = preference[..., None, None, :].astype(items.dtype)
     return (items * weights).sum(-1, keepdims=True)
+
+
+def egocentric_view(obs: jax.Array, agent_channel: int | None) -> jax.Array:
+    """The grid re-centred on the agent: ``obs (..., H, W, C)`` -> ``(..., 2H - 1, 2W - 1, C)``
+    with the agent's cell at the centre ``(H - 1, W - 1)`` and every cell of the grid at its
+    offset from the agent; cells beyond the border are 0 in every plane (so their "free"
+    plane reads as a wall). The agent's cell is the one-hot plane ``obs[..., agent_channel]``.
+
+    Why: seen as it is, the grid makes the policy learn "an item up and to the left" once per
+    agent position (the dense layer after the convolutions ties each feature to a cell); seen
+    from the agent it is one pattern, wherever the agent stands. Every cell stays in view.
+
+    The shift is two contractions with one-hot shift matrices, no gather: ``rows[b, i, h]``
+    is 1 where row ``h`` of the grid lands on row ``i`` of the view for example ``b``.
+    """
+    if agent_channel is None:
+        raise ValueError("egocentric needs the observation's agent plane (a gathering grid)")
+    height, width = obs.shape[-3], obs.shape[-2]
+    agent = obs[..., agent_channel]  # (..., H, W) one-hot
+
+    def shifts(n: int) -> np.ndarray:
+        """``(n, 2n - 1, n)``: ``[p, i, h] = 1`` iff grid index ``h`` is view index ``i`` when
+        the agent stands at ``p`` (``h = i + p - (n - 1)``)."""
+        p, i, h = np.ogrid[:n, : 2 * n - 1, :n]
+        return (h == i + p - (n - 1)).astype(np.float32)
+
+    rows = jnp.einsum("...p,pih->...ih", agent.sum(-1), shifts(height).astype(obs.dtype))
+    cols = jnp.einsum("...q,qjw->...jw", agent.sum(-2), shifts(width).astype(obs.dtype))
+    return jnp.einsum("...ih,...hwc,...jw->...ijc", rows, obs, cols)
 
 
 def modulate(x: jax.Array, w: jax.Array, name: str) -> jax.Array:
@@ -439,6 +476,11 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
             log_std_init=float(config.log_std_init),
             state_dependent_std=config.state_dependent_std,
         )
+    if config.egocentric and getattr(env, "agent_channel", None) is None:
+        raise ValueError(
+            "egocentric needs a grid observation with an agent plane (the gathering grids); "
+            f"this environment observes {tuple(env.observation_shape)}"
+        )
     if len(env.observation_shape) == 1:
         return MLPActorCritic(
             num_actions=env.num_actions,
@@ -465,4 +507,6 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
         precision=config.precision,
         preference_input=config.preference_input,
         item_channels=getattr(env, "item_channels", None),
+        egocentric=config.egocentric,
+        agent_channel=getattr(env, "agent_channel", None),
     )

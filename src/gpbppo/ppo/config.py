@@ -97,6 +97,10 @@ class PPOConfig:
     """Gathering grids: observe the time to go as one more input plane and treat the horizon as
     terminal (no bootstrap). The thesis does neither, which makes its objective an infinite-
     horizon discounted one scored over a finite episode (docs/spec.md §3)."""
+    egocentric: bool = False
+    """Gathering grids: the network sees the grid re-centred on the agent, a (2H-1, 2W-1)
+    view in which cells beyond the border read as walls (``networks.egocentric_view``). The
+    thesis sees the grid as it is."""
     conv_features: tuple[int, ...] = (32, 32)
     """Channels of each 3x3 conv layer of the grid trunk (gathering environments)."""
     trunk_features: int = 128

@@ -87,6 +87,11 @@ class GatheringEnv(AutoReset):
         return (self.height, self.width, 2 + self.num_objectives + self.observes_time)
 
     @property
+    def agent_channel(self) -> int:
+        """The observation's agent plane (one-hot)."""
+        return 1
+
+    @property
     def item_channels(self) -> tuple[int, int]:
         """``(first, stop)``: the observation's item planes, one per objective."""
         return (2, 2 + self.num_objectives)
