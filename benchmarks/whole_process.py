@@ -68,8 +68,9 @@ def child_env(cache: str | Path) -> dict[str, str]:
 
 
 def train_args(env_id: str, steps: int, out: Path) -> list[str]:
-    """``gpbppo``'s arguments for the measured run."""
-    return ["train", "--env", env_id, "--steps", str(steps), "--quiet", "--out", str(out)]
+    """``gpbppo``'s arguments for the measured run: the thesis' settings, the reference's work."""
+    argv = ["train", "--preset", "thesis", "--env", env_id, "--steps", str(steps)]
+    return [*argv, "--quiet", "--out", str(out)]
 
 
 def ours(env_id: str, steps: int, out: Path, cache: str | Path) -> float:

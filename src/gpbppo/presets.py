@@ -6,6 +6,11 @@ sets explicitly win over it. The config records the preset it started from
 
 ``thesis``: exactly Table A.1 and the thesis' architecture, i.e. ``PPOConfig``'s own defaults
 (docs/spec.md §3); the default of ``gpbppo reproduce`` so that the reproduction stays faithful.
+
+``aligned``: the project's own, the default of ``gpbppo train`` and ``quickstart`` on the
+gathering grids (``default_preset``): the thesis' settings with the options that the ablation of
+docs/results/ablation measured to make the policy follow the preference better (docs/spec.md
+§3.6). It follows that study: an arm that measures better moves into it.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 THESIS = "thesis"
+ALIGNED = "aligned"
 
 
 @dataclass(frozen=True)
@@ -33,6 +39,19 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     THESIS: Preset(THESIS, {}, "Table A.1 and the thesis' architecture, unchanged"),
+    ALIGNED: Preset(
+        ALIGNED,
+        # docs/results/ablation (gather-2obj, 1e6 steps, 3 seeds each): with time observed and
+        # lr 1e-3, the item-value plane reached 90.2 +- 0.4% of the paired optimum against the
+        # thesis' planes' 86.5 +- 6.6%; the time-to-go plane removes the greedy policy's
+        # endless loops (without time a deterministic no-op is absorbing) and lifts the return
+        # at 1e6 steps; lr 1e-3 is the rate every arm of that study trained with
+        {"observe_time": True, "preference_input": "weighted", "learning_rate": 1e-3},
+        "the project's, for the gathering grids: the thesis' with the time-to-go plane and "
+        "the horizon terminal (observe_time), a plane of each cell's item value w . items "
+        "(preference_input weighted) and lr 1e-3, the best measured arms of "
+        "docs/results/ablation",
+    ),
     "mujoco": Preset(
         "mujoco",
         {
@@ -64,6 +83,13 @@ PRESETS: dict[str, Preset] = {
 }
 
 
+def default_preset(gathering: bool) -> str:
+    """The preset ``gpbppo train`` and ``quickstart`` start from when none is named: the
+    project's on a gathering grid (``gathering``), where its values were measured and where its
+    options exist; the thesis' on every other environment."""
+    return ALIGNED if gathering else THESIS
+
+
 def preset_names() -> tuple[str, ...]:
     return tuple(PRESETS)
 
@@ -76,4 +102,4 @@ def get_preset(name: str) -> Preset:
         raise ValueError(f"unknown preset {name!r} (known: {', '.join(preset_names())})") from None
 
 
-__all__ = ["PRESETS", "THESIS", "Preset", "get_preset", "preset_names"]
+__all__ = ["ALIGNED", "PRESETS", "THESIS", "Preset", "default_preset", "get_preset", "preset_names"]

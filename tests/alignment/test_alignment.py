@@ -24,6 +24,7 @@ from gpbppo.alignment.align import (
 from gpbppo.alignment.demos import (
     Demonstrations,
     load_demonstrations,
+    policy_observations,
     record_demonstrations,
     save_demonstrations,
     validate_demonstrations,
@@ -163,6 +164,32 @@ def test_log_likelihood_table_matches_direct_computation(reader2):
         logp = jax.nn.log_softmax(np.asarray(reader2.logits(demos.observations, w)))
         taken = np.take_along_axis(np.asarray(logp), demos.actions[..., None], -1)[..., 0]
         np.testing.assert_allclose(table[:, j], (taken * demos.mask).sum(1), rtol=1e-5)
+
+
+def test_demonstrations_of_a_time_observing_policy_hold_the_environments_layers():
+    """The file holds the environment's observation (2 + K layers) whichever policy made it;
+    the inference shows a time-observing policy its time-to-go plane at each step, as it saw
+    it while acting."""
+    config = PPOConfig(env_id="gather-2obj", observe_time=True, **SMALL_NET)
+    ppo = PPO.create(config)
+    params = init_params(ppo.network, jax.random.PRNGKey(4), ppo.env.observation_shape)
+    policy = policy_from_params(config, params, {"file": "random-time"})
+    demos = record_demonstrations(policy, [0.6, 0.4], 2, jax.random.PRNGKey(5))
+    assert demos.observations.shape == (2, 25, 8, 8, 4)
+    seen = policy_observations(policy, demos.observations)
+    steps_left = (25 - np.arange(25)) / 25
+    np.testing.assert_allclose(
+        seen[..., -1], np.broadcast_to(steps_left[None, :, None, None], seen.shape[:-1]), rtol=1e-6
+    )
+    grid = np.array([[0.6, 0.4], [0.1, 0.9]], np.float32)
+    table = episode_log_likelihoods(policy, demos, grid)
+    blind = np.concatenate([demos.observations, np.zeros_like(demos.observations[..., :1])], -1)
+    for j, w in enumerate(grid):
+        for observations, close in ((seen, True), (blind, False)):
+            logp = jax.nn.log_softmax(np.asarray(policy.logits(observations, w)))
+            taken = np.take_along_axis(np.asarray(logp), demos.actions[..., None], -1)[..., 0]
+            assert np.allclose(table[:, j], taken.sum(1), rtol=1e-5) == close
+    assert policy_observations(reading_policy(), demos.observations) is demos.observations
 
 
 def test_inference_recovers_the_demonstrators_preference(reader2):

@@ -591,6 +591,7 @@ def test_a_rollout_larger_than_the_devices_memory_is_one_line(monkeypatch, tmp_p
 
     monkeypatch.setattr(trainer, "memory_bytes", lambda: 2**30)
     argv = ["train", "--num-envs", "4096", "--set", "num_steps=1024", "--steps", "4194304"]
+    argv += ["--preset", "thesis"]  # the thesis' observation: 4 planes (observe_time adds one)
     code, err = run_case([*argv, "--out", str(tmp_path / "x")])
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err

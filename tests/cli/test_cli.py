@@ -84,10 +84,13 @@ def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
         assert alone["optimum_items_mean"] == pytest.approx(row["optimum_items_mean"])
 
 
-def test_evaluate_against_the_thesis_objectives_optimum(trained, capsys):
+def test_evaluate_against_the_thesis_objectives_optimum(tmp_path, capsys):
     """``--discounted-optimum``: the thesis' objective's optimum on the same episodes, which
     ``gpbppo optimum --discounted`` at the run's gamma gives alone; a run that observed time
     is refused (it learned another objective)."""
+    trained = tmp_path / "thesis"
+    assert main(["train", "--preset", "thesis", "--steps", "512", "--out", str(trained)]) == 0
+    capsys.readouterr()
     prefs = ["--preference", "0.7,0.3", "--preference", "1,0", "--episodes", "12"]
     assert main(["evaluate", str(trained), *prefs, "--discounted-optimum", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["results"]
@@ -112,12 +115,10 @@ def test_evaluate_against_the_thesis_objectives_optimum(trained, capsys):
     assert "thesis objective" in lines[1] and lines[-2].startswith("thesis objective:")
 
 
-def test_discounted_optimum_refuses_a_run_that_observed_time(tmp_path, capsys):
-    out = tmp_path / "timed"
-    args = ["train", "--steps", "512", "--set", "observe_time=true", "--out", str(out), "--quiet"]
-    assert main(args) == 0
-    capsys.readouterr()
-    assert main(["evaluate", str(out), "--episodes", "2", "--discounted-optimum"]) == 2
+def test_discounted_optimum_refuses_a_run_that_observed_time(trained, capsys):
+    # the default preset on the grids (aligned) observes time
+    assert json.loads((trained / "run.json").read_text())["config"]["observe_time"] is True
+    assert main(["evaluate", str(trained), "--episodes", "2", "--discounted-optimum"]) == 2
     err = capsys.readouterr().err
     assert "observes time" in err and len(err.strip().splitlines()) == 1
     with pytest.raises(SystemExit) as refused:

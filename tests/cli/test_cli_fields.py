@@ -184,10 +184,10 @@ def test_flags_take_their_type_from_the_dataclass_and_their_default_from_the_pre
     parser = build_parser()
     defaults = PPOConfig()
     args = parser.parse_args(["train", "--out", "x"])
-    # not given: None, so that the preset's value applies (the thesis preset: the defaults)
+    # not given: None, so that the preset's value applies (the preset: chosen by the env)
     for name in ("env_id", "rollout", "total_steps", "sampling", "num_envs", "learning_rate"):
         assert getattr(args, name) is None, name
-    assert args.preference is None and args.preset == "thesis"
+    assert args.preference is None and args.preset is None
     help_text = parser._subparsers._group_actions[0].choices["train"].format_help()
     assert "(default: 9000000)" in help_text  # the help still shows the thesis' values
     args = parser.parse_args(["train", "--steps", "1e6", "--lr", "1e-3", "--env", "four-room-v0"])

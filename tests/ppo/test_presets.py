@@ -2,6 +2,7 @@
 the preset's, and the preset's name recorded in run.json and checkpoints."""
 
 import json
+from pathlib import Path
 
 import pytest
 from conftest import TINY
@@ -9,8 +10,11 @@ from conftest import TINY
 from gpbppo import presets
 from gpbppo.checkpoint import latest_checkpoint, read_checkpoint
 from gpbppo.cli import main
+from gpbppo.cli.train import _default_preset
 from gpbppo.ppo import PPOConfig
-from gpbppo.presets import PRESETS, THESIS, Preset
+from gpbppo.presets import ALIGNED, PRESETS, THESIS, Preset
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "docs" / "examples" / "variants"
 
 
 def test_thesis_preset_is_table_a1():
@@ -70,3 +74,53 @@ def test_preset_is_not_a_set_field(tmp_path, capsys):
 
 def test_presets_module_lists_its_names():
     assert THESIS in presets.preset_names()
+
+
+def test_the_aligned_preset_is_the_thesis_with_the_ablations_best_arms():
+    config = PPOConfig.from_preset(ALIGNED)
+    changed = {
+        name: value
+        for name, value in config.to_dict().items()
+        if value != PPOConfig().to_dict()[name] and name != "preset"
+    }
+    assert changed == {"observe_time": True, "preference_input": "weighted", "learning_rate": 1e-3}
+    assert config.validate(2).preset == ALIGNED
+
+
+@pytest.mark.parametrize(
+    ("env_id", "expected"),
+    [
+        (None, ALIGNED),  # the default environment, gather-2obj
+        ("gather-3obj", ALIGNED),
+        ("gather-2obj-v0", ALIGNED),
+        (str(EXAMPLES / "four-regions.toml"), ALIGNED),  # a variant file is a gathering grid too
+        ("deep-sea-treasure-v0", THESIS),  # the aligned options need a grid's item planes
+        ("mo-hopper-2obj-v5", THESIS),
+        ("no-such-env", THESIS),  # refused later, by the config's validation, in one line
+    ],
+)
+def test_a_run_naming_no_preset_starts_from_its_environments(env_id, expected):
+    assert _default_preset(env_id) == expected
+
+
+def test_train_without_a_preset_records_the_aligned_one(tmp_path, capsys):
+    out = tmp_path / "run"
+    tiny = [
+        f"--set={name}={list(value) if isinstance(value, tuple) else value}"
+        for name, value in TINY.items()
+        if name not in ("total_steps", "num_envs")
+    ]
+    tiny += ["--steps", str(TINY["total_steps"]), "--num-envs", "4", "--quiet"]
+    assert main(["train", "--out", str(out), *tiny]) == 0
+    assert f"(preset {ALIGNED})" in capsys.readouterr().out
+    config = json.loads((out / "run.json").read_text())["config"]
+    assert (config["preset"], config["observe_time"], config["preference_input"]) == (
+        ALIGNED,
+        True,
+        "weighted",
+    )
+    # a flag given still wins over the preset's value
+    out = tmp_path / "thesis-lr"
+    assert main(["train", "--lr", "3e-4", "--out", str(out), *tiny]) == 0
+    config = json.loads((out / "run.json").read_text())["config"]
+    assert (config["preset"], config["learning_rate"]) == (ALIGNED, 3e-4)

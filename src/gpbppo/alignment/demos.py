@@ -3,8 +3,9 @@
 File format (``.npz`` or ``.json``, the same keys in both):
 
 - ``env_id``: str, the environment the demonstrations were made in (e.g. ``"gather-2obj"``);
-- ``observations``: ``(E, T, H, W, C)`` the observation before each action (``C = 2 + K``
-  binary layers, see ``gpbppo.envs.gathering``); JSON: nested lists;
+- ``observations``: ``(E, T, H, W, C)`` the environment's observation before each action
+  (``C = 2 + K`` binary layers, see ``gpbppo.envs.gathering``; a policy that observes time
+  adds its time-to-go plane from the step, ``policy_observations``); JSON: nested lists;
 - ``actions``: ``(E, T)`` integers in ``[0, 8)``;
 - ``mask`` (optional): ``(E, T)`` booleans, ``false`` after an episode's end when episodes
   have different lengths (default: all steps valid);
@@ -29,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.bounded_io import FileFormatError, NpzArchive, parse_json, read_json
+from gpbppo.envs.gathering.numpy_env import time_to_go
 from gpbppo.envs.registry import canonical_id, make, portable_env_id, resolve_env_id
 from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
 from gpbppo.files import atomic_write_bytes, atomic_write_text
@@ -234,6 +236,19 @@ def _read_npz_fields(path: Path) -> dict:
     return fields
 
 
+def policy_observations(policy: Policy, observations: np.ndarray) -> np.ndarray:
+    """``(E, T, H, W, C')``: demonstrations' observations ``(E, T, H, W, C)`` as ``policy``
+    sees them. A policy that observes time (``PPOConfig.observe_time``) sees one more plane,
+    the time to go at each step (episodes start at step 0); others see them unchanged."""
+    env = policy.env
+    if not getattr(env, "observes_time", False):
+        return observations
+    steps = observations.shape[1]
+    to_go = time_to_go(np.arange(steps), env.time_horizon)  # (T,), bit for bit as the env's
+    plane = np.broadcast_to(to_go[None, :, None, None, None], (*observations.shape[:-1], 1))
+    return np.concatenate([observations, plane.astype(observations.dtype)], axis=-1)
+
+
 def _observation_and_action(env, env_params, step):
     return step.observation, step.action.astype(jnp.int32)
 
@@ -265,5 +280,7 @@ def record_demonstrations(
         _observation_and_action,
     )
     obs, actions = episodes.steps
-    actions = np.asarray(actions)
-    return Demonstrations(policy.env_id, np.asarray(obs), actions, np.ones(actions.shape, bool), w)
+    obs, actions = np.asarray(obs), np.asarray(actions)
+    if getattr(policy.env, "observes_time", False):  # the environment's layers, not the policy's
+        obs = obs[..., :-1]
+    return Demonstrations(policy.env_id, obs, actions, np.ones(actions.shape, bool), w)

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpbppo.alignment.demos import Demonstrations, load_demonstrations
+from gpbppo.alignment.demos import Demonstrations, load_demonstrations, policy_observations
 from gpbppo.envs.registry import canonical_id
 from gpbppo.policy import Policy
 from gpbppo.preferences import simplex_grid, validate_preference
@@ -162,7 +162,7 @@ def episode_log_likelihoods(
         policy.network,
         chunk,
         policy.params,
-        jnp.asarray(demos.observations),
+        jnp.asarray(policy_observations(policy, demos.observations)),
         jnp.asarray(demos.actions),
         jnp.asarray(demos.mask),
         jnp.asarray(candidates),

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from gpbppo.cli.common import MAX_WEIGHTS, HelpFormatter, episodes, integer, nonnegative_int, seed
 from gpbppo.cli.fields import add_config_option, fields_epilog, parse_overrides
-from gpbppo.presets import PRESETS, THESIS, preset_names
+from gpbppo.presets import ALIGNED, PRESETS, default_preset, preset_names
 
 # config field -> its flag on `gpbppo train` (the others: --set FIELD=VALUE)
 TRAIN_FLAGS = {
@@ -78,7 +78,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         flagged["preference"] = tuple(float(v) for v in parse_preference(flagged["preference"]))
     # checked here without the environment; its length against the environment's objectives
     # once, where the trainer builds it (one environment per run)
-    config = PPOConfig.from_preset(args.preset, **flagged, **overrides).validate()
+    preset = args.preset or _default_preset(flagged.get("env_id", overrides.get("env_id")))
+    config = PPOConfig.from_preset(preset, **flagged, **overrides).validate()
     env_id, preference = config.env_id, config.preference
     out = _run_dir(args.out, "--out")
     kind = f"standard PPO at {format_preference(preference)}" if preference else "GPB PPO"
@@ -101,6 +102,19 @@ def cmd_train(args: argparse.Namespace) -> int:
             )
     print(f"done in {time.perf_counter() - start:.0f}s; checkpoint in {out / 'checkpoints'}")
     return 0
+
+
+def _default_preset(env_id) -> str:
+    """The preset of a run that names none: the project's on a gathering grid (the default
+    environment is one), the thesis' elsewhere (``presets.default_preset``)."""
+    from gpbppo.envs.registry import is_gathering, resolve_env_id
+    from gpbppo.ppo.config import PPOConfig
+
+    try:  # a variant file registers its variant under its name
+        gathering = is_gathering(resolve_env_id(PPOConfig().env_id if env_id is None else env_id))
+    except ValueError:  # a bad id or file: the config's validation names it in one line
+        gathering = False
+    return default_preset(gathering)
 
 
 def _run_dir(name: str, flag: str) -> Path:
@@ -151,7 +165,8 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     from gpbppo.training import train
 
     out = Path(args.out)
-    config = PPOConfig(
+    config = PPOConfig.from_preset(
+        default_preset(True),
         env_id="gather-2obj",
         total_steps=args.total_steps,
         learning_rate=args.learning_rate,
@@ -159,7 +174,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     )
     print(
         f"1/2 training GPB PPO on gather-2obj for {config.total_steps:,} steps "
-        f"({config.num_envs} envs, seed {args.seed}) -> {out}"
+        f"({config.num_envs} envs, preset {config.preset}, seed {args.seed}) -> {out}"
     )
     start = time.perf_counter()
     train(config, seed=args.seed, out=out, progress=not args.quiet, force=args.force)
@@ -190,14 +205,19 @@ def add_parsers(sub) -> None:
     q = sub.add_parser(
         "quickstart",
         help="train GPB PPO briefly on gather-2obj and evaluate it",
-        description="Train GPB PPO on gather-2obj (a few minutes on 2 CPU cores) "
+        description=f"Train GPB PPO on gather-2obj with the project's preset ({ALIGNED}; a "
+        "few minutes on 2 CPU cores) "
         "and print its return at the thesis' 10 preferences beside the exact optimum of the "
         "same episodes and the fraction of it reached.",
     )
     add_config_option(q, "total_steps", "--steps", default=500_000)
     add_config_option(q, "num_envs", "--num-envs")
     add_config_option(
-        q, "learning_rate", "--lr", default=1e-3, note="higher than Table A.1's for a short run"
+        q,
+        "learning_rate",
+        "--lr",
+        default=PRESETS[ALIGNED].values["learning_rate"],
+        note=f"the {ALIGNED} preset's",
     )
     q.add_argument("--episodes", type=episodes(), default=500, help="episodes per preference")
     q.add_argument("--seed", type=seed, default=0)
@@ -220,11 +240,12 @@ def add_parsers(sub) -> None:
     )
     config.add_argument(
         "--preset",
-        default=THESIS,
+        default=None,
         choices=preset_names(),
         help="the config to start from: "
         + "; ".join(f"{p.name}: {p.description}" for p in PRESETS.values())
-        + f" (default: {THESIS})",
+        + f" (default: {default_preset(True)} on the gathering grids, {default_preset(False)} "
+        "on other environments)",
     )
     for name, flag in TRAIN_FLAGS.items():
         if name == "preference":  # parsed by the command: it needs the env's objectives
