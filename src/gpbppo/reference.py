@@ -16,6 +16,20 @@ THESIS_TABLE_5_3: dict[tuple[float, ...], tuple[float, float]] = {
     (0.0, 1.0): (6.00, 5.97),
 }
 
+# the same for K=3, thesis Table 5.10 (its labels [0,0,0.25,0.75] and [0,1,0.2,0.7] are the
+# selected [0,0.25,0.75] and [0.1,0.2,0.7], docs/spec.md §6)
+THESIS_TABLE_5_10: dict[tuple[float, ...], tuple[float, float]] = {
+    (1.0, 0.0, 0.0): (5.99, 5.95),
+    (0.0, 0.25, 0.75): (5.85, 5.77),
+    (0.1, 0.2, 0.7): (5.45, 5.67),
+    (0.66, 0.32, 0.02): (5.77, 5.68),
+    (0.04, 0.92, 0.04): (5.55, 5.77),
+    (0.5, 0.0, 0.5): (5.85, 5.75),
+    (0.25, 0.5, 0.25): (5.57, 5.55),
+    (0.33, 0.33, 0.34): (5.48, 5.52),
+}
+THESIS_COMPARE = {"gather-2obj": THESIS_TABLE_5_3, "gather-3obj": THESIS_TABLE_5_10}
+
 # upper bounds on the mean return (dynamic programme over collection orders, docs/spec.md §5)
 CEILINGS: dict[str, dict[tuple[float, ...], float]] = {
     "gather-2obj": {
@@ -55,10 +69,10 @@ def ceiling(env_id: str, preference) -> float | None:
 
 
 def thesis_gpb(env_id: str, preference) -> tuple[float, float] | None:
-    """Thesis (standard PPO, GPB PPO) mean returns for ``preference`` (K=2 only)."""
-    if env_id.removesuffix("-v0") != "gather-2obj":
-        return None
-    return {_key(k): v for k, v in THESIS_TABLE_5_3.items()}.get(_key(preference))
+    """Thesis (standard PPO, GPB PPO) mean returns for ``preference`` (Tables 5.3 and 5.10),
+    if the thesis reports it for ``env_id``."""
+    table = THESIS_COMPARE.get(env_id.removesuffix("-v0"), {})
+    return {_key(k): v for k, v in table.items()}.get(_key(preference))
 
 
 # grid-wide mean return by training granularity (Tables 5.4 and 5.11)
