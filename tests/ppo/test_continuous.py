@@ -299,13 +299,16 @@ def test_configs_written_before_the_continuous_fields_still_load():
 
 
 # ---------------------------------------------------------------------------- MuJoCo runs
-def _require_mujoco():
+def _require_mujoco(monkeypatch, tmp_path):
+    """Skip without MuJoCo; else run in ``tmp_path``: MuJoCo writes its warnings (its models'
+    deprecated ``settotalmass``) to ``MUJOCO_LOG.TXT`` in the working directory."""
     pytest.importorskip("mo_gymnasium")
     pytest.importorskip("mujoco")
+    monkeypatch.chdir(tmp_path)
 
 
-def test_mujoco_host_spec_has_the_box_action_space():
-    _require_mujoco()
+def test_mujoco_host_spec_has_the_box_action_space(monkeypatch, tmp_path):
+    _require_mujoco(monkeypatch, tmp_path)
     from gpbppo.envs.mo_gym import HostVectorEnv, host_spec
 
     spec = host_spec("mo-hopper-2obj-v5")
@@ -322,8 +325,8 @@ def test_mujoco_host_spec_has_the_box_action_space():
 
 
 @pytest.mark.slow
-def test_mujoco_smoke_run_trains_checkpoints_resumes_and_evaluates(tmp_path, capsys):
-    _require_mujoco()
+def test_mujoco_smoke_run_trains_checkpoints_resumes_and_evaluates(tmp_path, capsys, monkeypatch):
+    _require_mujoco(monkeypatch, tmp_path)
     from gpbppo.cli import main
     from gpbppo.policy import load_policy
 
