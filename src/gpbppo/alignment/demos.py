@@ -240,11 +240,10 @@ def policy_observations(policy: Policy, observations: np.ndarray) -> np.ndarray:
     """``(E, T, H, W, C')``: demonstrations' observations ``(E, T, H, W, C)`` as ``policy``
     sees them. A policy that observes time (``PPOConfig.observe_time``) sees one more plane,
     the time to go at each step (episodes start at step 0); others see them unchanged."""
-    env = policy.env
-    if not getattr(env, "observes_time", False):
+    if not policy.config.observe_time:
         return observations
     steps = observations.shape[1]
-    to_go = time_to_go(np.arange(steps), env.time_horizon)  # (T,), bit for bit as the env's
+    to_go = time_to_go(np.arange(steps), policy.env.time_horizon)  # (T,), as the env's, bitwise
     plane = np.broadcast_to(to_go[None, :, None, None, None], (*observations.shape[:-1], 1))
     return np.concatenate([observations, plane.astype(observations.dtype)], axis=-1)
 
@@ -281,6 +280,6 @@ def record_demonstrations(
     )
     obs, actions = episodes.steps
     obs, actions = np.asarray(obs), np.asarray(actions)
-    if getattr(policy.env, "observes_time", False):  # the environment's layers, not the policy's
+    if policy.config.observe_time:  # the environment's layers, not the policy's
         obs = obs[..., :-1]
     return Demonstrations(policy.env_id, obs, actions, np.ones(actions.shape, bool), w)
