@@ -83,7 +83,12 @@ def test_the_aligned_preset_is_the_thesis_with_the_ablations_best_arms():
         for name, value in config.to_dict().items()
         if value != PPOConfig().to_dict()[name] and name != "preset"
     }
-    assert changed == {"observe_time": True, "preference_input": "weighted", "learning_rate": 1e-3}
+    assert changed == {
+        "observe_time": True,
+        "preference_input": "weighted",
+        "egocentric": True,
+        "learning_rate": 1e-3,
+    }
     assert config.validate(2).preset == ALIGNED
 
 
@@ -114,11 +119,12 @@ def test_train_without_a_preset_records_the_aligned_one(tmp_path, capsys):
     assert main(["train", "--out", str(out), *tiny]) == 0
     assert f"(preset {ALIGNED})" in capsys.readouterr().out
     config = json.loads((out / "run.json").read_text())["config"]
-    assert (config["preset"], config["observe_time"], config["preference_input"]) == (
-        ALIGNED,
-        True,
-        "weighted",
-    )
+    assert (
+        config["preset"],
+        config["observe_time"],
+        config["preference_input"],
+        config["egocentric"],
+    ) == (ALIGNED, True, "weighted", True)
     # a flag given still wins over the preset's value
     out = tmp_path / "thesis-lr"
     assert main(["train", "--lr", "3e-4", "--out", str(out), *tiny]) == 0
