@@ -43,11 +43,13 @@ PRESETS: dict[str, Preset] = {
         ALIGNED,
         # docs/results/ablation (gather-2obj, 1e6 steps, 3 seeds each): with time observed and
         # lr 1e-3, the item-value plane reached 90.2 +- 0.4% of the paired optimum against the
-        # thesis' planes' 86.5 +- 6.6%, and the grid seen from the agent on top of it
-        # 95.7 +- 0.3% (worst preference 94.8 +- 0.2% against 89.0 +- 0.2%); the time-to-go plane removes the greedy policy's endless loops
-        # (without time a deterministic no-op is absorbing) and lifts the return at 1e6 steps;
-        # lr 1e-3 is the rate every arm of that study trained with. The egocentric view costs
-        # about a third of the training speed (a (2H - 1, 2W - 1) grid through the trunk)
+        # thesis' planes' 86.5 +- 6.6%, and the grid seen from the agent on top of it 95.7 +-
+        # 0.7% (worst preference 94.8 +- 0.5% against 89.0 +- 0.2%; 95% t intervals over
+        # seeds); the time-to-go plane
+        # removes the greedy policy's endless loops (without time a deterministic no-op is
+        # absorbing) and lifts the return at 1e6 steps; lr 1e-3 is the rate every arm of that
+        # study trained with. The egocentric view costs about a third of the training speed
+        # (a (2H - 1, 2W - 1) grid through the trunk)
         {
             "observe_time": True,
             "preference_input": "weighted",
