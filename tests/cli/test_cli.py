@@ -28,6 +28,35 @@ def trained(tmp_path_factory):
     return out
 
 
+def test_quickstart_trains_the_project_preset_and_prints_the_paired_optimum(tmp_path, capsys):
+    """The README's first command, at a budget a test affords: it trains the ``aligned``
+    preset, then prints and writes the return at the thesis' 10 preferences beside the exact
+    optimum of the same episodes."""
+    out = tmp_path / "q"
+    argv = ["quickstart", "--steps", "1024", "--num-envs", "4", "--episodes", "6"]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "preset aligned" in printed and "of the optimum of the same episodes" in printed
+    config = json.loads((out / "run.json").read_text())["config"]
+    assert (config["preset"], config["egocentric"], config["total_steps"]) == ("aligned", True, 1024)
+    rows = json.loads((out / "quickstart.json").read_text())
+    assert len(rows) == 10 and rows[0]["preference"] == [1.0, 0.0]
+    for row in rows:
+        # the paired optimum of 6 layouts: at least one item per episode (items are never
+        # fewer than 6 per objective) and at most the preference's best item count
+        assert 1 <= row["optimum_mean"] <= 6 + 1e-6
+        assert 0 <= row["return_mean"] <= row["optimum_mean"] + 1e-6
+        # the ratio of the means over the same episodes (evaluation.paired.paired_fraction)
+        assert row["fraction_of_optimum"] == pytest.approx(
+            row["return_mean"] / row["optimum_mean"], rel=1e-6
+        )
+    # another seed into the same directory is refused in one line, unless --force
+    assert main([*argv, "--seed", "1", "--out", str(out), "--quiet"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main([*argv, "--seed", "1", "--out", str(out), "--quiet", "--force"]) == 0
+    assert json.loads((out / "run.json").read_text())["seed"] == 1
+
+
 def test_train_standard_ppo_and_evaluate_json(trained, tmp_path):
     out = tmp_path / "ppo"
     result = run_cli(
