@@ -30,11 +30,12 @@ def best_time(fn: Callable[[], object], repeats: int = 3) -> float:
 
 
 def machine() -> str:
-    """One line naming the machine and the JAX backend the figures come from."""
+    """One line naming the machine (its CPU model where /proc/cpuinfo names it) and the JAX
+    backend the figures come from."""
     device = jax.devices()[0]
     kind = getattr(device, "device_kind", device.platform)
     return (
-        f"{platform.machine()}, {os.cpu_count()} CPU cores, jax {jax.__version__} "
+        f"{cpu_model()} ({platform.machine()}), {os.cpu_count()} CPU cores, jax {jax.__version__} "
         f"{device.platform} ({kind}), python {platform.python_version()}; "
         f"CPU bf16 matrix units: {cpu_features()}"
     )
@@ -91,6 +92,25 @@ def print_peaks() -> dict[str, float]:
         f"({peaks['bf16'] / peaks['float32']:.2f}x)"
     )
     return peaks
+
+
+def load_average() -> str:
+    """The 1-, 5- and 15-minute load averages, for the line beside a figure: on a shared
+    machine a figure counts only from a quiet run."""
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo (``"unknown CPU"`` where there is none): the
+    machine differs between sessions, and so do its figures."""
+    try:
+        return next(
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        )
+    except (OSError, StopIteration):
+        return "unknown CPU"
 
 
 def cpu_features() -> str:

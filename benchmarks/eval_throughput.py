@@ -30,12 +30,19 @@ can pass on this machine at that precision.
 from __future__ import annotations
 
 import argparse
-import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from common import _flops, best_time, import_peers, machine, matmul_peak, torch_available
+from common import (
+    _flops,
+    best_time,
+    import_peers,
+    load_average,
+    machine,
+    matmul_peak,
+    torch_available,
+)
 
 from gpbppo.evaluation.rollout import DEFAULT_BATCH_SIZE, evaluate
 from gpbppo.policy import policy_from_params
@@ -96,7 +103,7 @@ def main() -> None:
     parser.add_argument("--no-torch", action="store_true", help="skip the PyTorch reference")
     args = parser.parse_args()
     print(machine())
-    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"load average before: {load_average()}")
     use_torch = not args.no_torch and torch_available()
     if use_torch:
         import_peers()
@@ -194,7 +201,7 @@ def main() -> None:
         )
     if met:
         print(f"target met on {sum(met.values())} of {len(met)} grids")
-    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"load average after: {load_average()}")
 
 
 if __name__ == "__main__":

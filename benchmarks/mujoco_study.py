@@ -26,13 +26,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import load_average, machine  # noqa: E402
 
 from gpbppo.cli.fields import parse_overrides
 from gpbppo.evaluation.mo import equally_spaced_preferences, evaluate_front
@@ -56,10 +57,16 @@ ANCHORS = (
 )
 
 
-def run_one(env_id: str, seed: int, run_dir: Path, overrides: dict, previous: dict) -> dict:
-    """Train (or resume, or keep) one run; evaluate it. Its row of ``results.json``."""
+def run_one(
+    env_id: str, seed: int, run_dir: Path, overrides: dict, previous: dict, line: str
+) -> dict:
+    """Train (or resume, or keep) one run; evaluate it. Its row of ``results.json``;
+    ``line``: the machine and its load now (``machine_line``), kept in the row of the
+    invocation that trained the run (a later one that only evaluates it keeps the earlier
+    line beside the training wall-clock)."""
     config = PPOConfig.from_preset(PRESET, env_id=env_id, **overrides)
     train_s = previous.get("train_s", 0.0)
+    trained_on = previous.get("machine", "not recorded")
     try:
         done = load_policy(run_dir).meta["update"]
     except ValueError:  # no run there yet (CheckpointError is a ValueError)
@@ -71,6 +78,7 @@ def run_one(env_id: str, seed: int, run_dir: Path, overrides: dict, previous: di
         else:
             train(None, out=run_dir, resume=True, progress=False)
         train_s += time.perf_counter() - start
+        trained_on = line
     policy = load_policy(run_dir)
     if policy.config != config:
         raise SystemExit(f"{run_dir} was trained with another config; move it away to retrain")
@@ -84,6 +92,7 @@ def run_one(env_id: str, seed: int, run_dir: Path, overrides: dict, previous: di
         "run": str(run_dir),
         "steps": config.total_steps,
         "train_s": train_s,  # measured here; 0 for a run finished before this script saw it
+        "machine": trained_on,
         "eval_s": front.wall_s,
         "metrics": metrics,
         "front": front.table(),
@@ -127,12 +136,22 @@ def results_table(results: list[dict], label: str) -> list[str]:
     return lines
 
 
+def machine_line() -> str:
+    """The machine and its load averages (1, 5, 15 min), for the report and each row."""
+    return f"{machine()}; load average {load_average()}"
+
+
 def report(results: list[dict], command: str) -> str:
     """``report.md`` from the rows of ``results.json``."""
+    trained_on = list(dict.fromkeys(row.get("machine", "not recorded") for row in results))
     lines = [
         "# GPB PPO on MO-Gymnasium's MuJoCo environments",
         "",
-        f"Command: `{command}`. Machine: {platform.machine()}, {os.cpu_count()} CPU cores.",
+        f"Command: `{command}`.",
+        "",
+        "Machine and load averages (1, 5, 15 min) when each run began training: "
+        + "; ".join(f"{line}" for line in trained_on)
+        + ".",
         "",
         f"Protocol (MORL-Baselines'): greedy episodes at {WEIGHTS} equally spaced weights, "
         f"{EPISODES} each; front = mean discounted return (gamma {GAMMA}) per weight; "
@@ -195,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     for env_id in args.envs:
         for seed in range(args.seeds):
             run_dir = Path(args.runs) / env_id / f"seed{seed}"
-            row = run_one(env_id, seed, run_dir, overrides, stored.get((env_id, seed), {}))
+            previous = stored.get((env_id, seed), {})
+            row = run_one(env_id, seed, run_dir, overrides, previous, machine_line())
             results.append(row)
             stored[(env_id, seed)] = row
             print(env_id, seed, json.dumps({k: round(v, 2) for k, v in row["metrics"].items()}))

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import machine  # noqa: E402
+from common import load_average, machine  # noqa: E402
 from mujoco_study import (  # noqa: E402
     ENVS,
     EPISODES,
@@ -179,7 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import torch
 
-    line = f"{machine()}; torch {torch.__version__} with {torch.get_num_threads()} threads"
+    line = (
+        f"{machine()}; torch {torch.__version__} with {torch.get_num_threads()} threads; "
+        f"load average {load_average()} (1, 5, 15 min) when it started"
+    )
     print(line)
     given = sys.argv[1:] if argv is None else argv
     command = " ".join(["python benchmarks/peer_capql.py", *given])

@@ -213,7 +213,7 @@ def peer(env_id: str | None, steps: int, threads: int | None) -> float:
 def main() -> None:
     if sys.argv[1:2] == ["--instrumented"]:  # the child of --breakdown
         sys.exit(instrumented(sys.argv[2:]))
-    from common import machine, torch_available
+    from common import load_average, machine, torch_available
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", nargs="+", type=positive_steps, default=[200_000, 2_000_000])
@@ -229,7 +229,7 @@ def main() -> None:
     args = parser.parse_args()
     with_peer = not args.no_torch and torch_available()
     print(machine())
-    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"load average before: {load_average()}")
     if not args.no_torch and not with_peer:
         print("torch not installed (pip install torch==2.13.0): our processes only")
     if with_peer:
@@ -258,7 +258,7 @@ def main() -> None:
                 f"{name} {times['peer'] / times[name]:.2f}x" for name in times if name != "peer"
             )
             print(f"  peer / ours (above 1: ours faster): {ratios}")
-    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"load average after: {load_average()}")
 
 
 if __name__ == "__main__":

@@ -59,3 +59,4 @@ def test_tiny_run_writes_finite_metrics(tmp_path, monkeypatch):
     report = (out / "report.md").read_text()
     assert "CAPQL (this machine)" in report and "Not the protocol" in report
     assert "CAPQL (anchor)" in report  # mo-hopper-2d-v4 has MORL-Baselines' anchor
+    assert "load average" in report  # a wall-clock figure names the machine's load
