@@ -38,7 +38,11 @@ def test_quickstart_trains_the_project_preset_and_prints_the_paired_optimum(tmp_
     printed = capsys.readouterr().out
     assert "preset aligned" in printed and "of the optimum of the same episodes" in printed
     config = json.loads((out / "run.json").read_text())["config"]
-    assert (config["preset"], config["egocentric"], config["total_steps"]) == ("aligned", True, 1024)
+    assert (config["preset"], config["egocentric"], config["total_steps"]) == (
+        "aligned",
+        True,
+        1024,
+    )
     rows = json.loads((out / "quickstart.json").read_text())
     assert len(rows) == 10 and rows[0]["preference"] == [1.0, 0.0]
     for row in rows:
