@@ -150,7 +150,7 @@ def report(results: list[dict], command: str) -> str:
         f"Command: `{command}`.",
         "",
         "Machine and load averages (1, 5, 15 min) when each run began training: "
-        + "; ".join(f"{line}" for line in trained_on)
+        + "; ".join(trained_on)
         + ".",
         "",
         f"Protocol (MORL-Baselines'): greedy episodes at {WEIGHTS} equally spaced weights, "
