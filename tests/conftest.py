@@ -1,3 +1,5 @@
+import faulthandler
+import gc
 import os
 import site
 import tempfile
@@ -101,6 +103,38 @@ def isolated_home_and_temp(tmp_path_factory):
     yield folders
     patch.undo()
     tempfile.tempdir = None
+
+
+@pytest.fixture(autouse=True, scope="module")
+def release_compiled_programs():
+    """After each test module, drop JAX's compiled programs.
+
+    Why: XLA:CPU maps every compiled kernel into memory (three mappings each; a small
+    trainer holds ~1,700), and Linux caps a process at ``vm.max_map_count`` (65,530 by
+    default). The suite builds hundreds of distinct programs in one process: at ~94% of it
+    the cap was reached and the process died at an mmap inside a compile (SIGSEGV in CI,
+    SIGABRT here), with no Python traceback since Ray's handler had replaced faulthandler's.
+    Programs a later module needs again load from the persistent compilation cache."""
+    yield
+    jax.clear_caches()
+    gc.collect()
+
+
+def reinstate_faulthandler(config: pytest.Config) -> None:
+    """Put pytest's faulthandler back after ``ray.shutdown()``.
+
+    ``ray.init`` installs Ray's own SIGSEGV/SIGABRT handlers in this process over
+    faulthandler's, and shutting Ray down leaves them there: a later crash then ends the run
+    with no traceback at all (Ray's handler writes to the log of a session that is gone).
+    pytest keeps the stderr it reports to under a private key; without it this does nothing."""
+    try:
+        from _pytest.faulthandler import fault_handler_stderr_fd_key
+
+        stderr = config.stash[fault_handler_stderr_fd_key]
+    except (ImportError, KeyError):
+        return
+    faulthandler.disable()  # enable() alone is a no-op while the module thinks it is on
+    faulthandler.enable(file=stderr)
 
 
 @pytest.fixture

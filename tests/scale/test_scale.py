@@ -9,6 +9,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from conftest import reinstate_faulthandler
 
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.scale.runner import LocalBackend, Task, make_backend, run_tasks
@@ -46,12 +47,13 @@ def always_fails(out: str) -> None:
 
 
 @pytest.fixture(scope="module")
-def ray_backend():
+def ray_backend(request):
     ray = pytest.importorskip("ray")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     backend = make_backend("ray", num_cpus=2, retries=2)
     yield backend
     ray.shutdown()
+    reinstate_faulthandler(request.config)
 
 
 def tasks_for(tmp: Path) -> list[Task]:
