@@ -81,6 +81,25 @@ def test_runner_retries_reports_and_skips(kind, tmp_path, request):
     assert list(again.results) == []
 
 
+_SQUARE = jax.jit(lambda x: x * x)
+
+
+def compile_square(size: int) -> int:
+    """A task that compiles a program: one more entry in ``_SQUARE``'s cache."""
+    _SQUARE(jax.numpy.ones(size)).block_until_ready()
+    return _SQUARE._cache_size()
+
+
+def test_each_task_leaves_no_compiled_program_behind(tmp_path):
+    """A process runs task after task (a sweep's arms): each one's compiled programs are
+    dropped when it ends, or a few dozen distinct configs reach the kernel's cap on memory
+    mappings and the process dies inside a compile (``runner.release_compiled_programs``)."""
+    tasks = [Task(f"n{n}", compile_square, {"size": n}) for n in (3, 4)]
+    report = run_tasks(tasks, LocalBackend(retries=0), progress=False)
+    assert report.results == {"n3": 1, "n4": 1}  # without the release: 1, then 2
+    assert _SQUARE._cache_size() == 0
+
+
 def test_runner_rejects_duplicate_names_and_bad_backends(tmp_path):
     task = Task("a", write_value, {"path": str(tmp_path / "a"), "value": 1}, (tmp_path / "a",))
     with pytest.raises(ValueError, match="unique"):

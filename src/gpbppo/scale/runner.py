@@ -16,6 +16,7 @@ Backends:
 
 from __future__ import annotations
 
+import sys
 import traceback
 import warnings
 from collections.abc import Callable
@@ -60,7 +61,27 @@ class Report:
 
 
 def _call(fn: Callable, kwargs: dict):
-    return fn(**kwargs)
+    """``fn(**kwargs)``, then JAX's compiled programs are dropped (``release_compiled_programs``):
+    the process (this one, or a Ray worker, which Ray reuses) runs many tasks."""
+    try:
+        return fn(**kwargs)
+    finally:
+        release_compiled_programs()
+
+
+def release_compiled_programs() -> None:
+    """Clear JAX's in-memory caches of compiled programs, if JAX is loaded.
+
+    Why: XLA:CPU maps each compiled kernel into memory (three mappings; a training run's
+    programs hold about 1,700) and Linux caps a process at ``vm.max_map_count`` (65,530 by
+    default): a process that trains a few dozen distinct configs, one sweep arm after another,
+    reaches it and dies inside a compile ("LLVM compilation error: Cannot allocate memory",
+    then SIGSEGV). A later task of the same config loads its programs again from the
+    persistent compilation cache (``compilation_cache``) in about a second.
+    """
+    jax = sys.modules.get("jax")
+    if jax is not None:
+        jax.clear_caches()
 
 
 class LocalBackend:
