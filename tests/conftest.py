@@ -20,6 +20,7 @@ from gpbppo.networks import ActorCritic, init_params, layer_names
 from gpbppo.policy import policy_from_params
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
+from gpbppo.scale.runner import release_compiled_programs
 
 # a small network for policies built by hand in tests
 SMALL_NET = dict(conv_features=(8,), trunk_features=16, head_features=16)
@@ -106,17 +107,14 @@ def isolated_home_and_temp(tmp_path_factory):
 
 
 @pytest.fixture(autouse=True, scope="module")
-def release_compiled_programs():
-    """After each test module, drop JAX's compiled programs.
-
-    Why: XLA:CPU maps every compiled kernel into memory (three mappings each; a small
-    trainer holds ~1,700), and Linux caps a process at ``vm.max_map_count`` (65,530 by
-    default). The suite builds hundreds of distinct programs in one process: at ~94% of it
-    the cap was reached and the process died at an mmap inside a compile (SIGSEGV in CI,
-    SIGABRT here), with no Python traceback since Ray's handler had replaced faulthandler's.
-    Programs a later module needs again load from the persistent compilation cache."""
+def compiled_programs_released():
+    """After each test module, drop JAX's compiled programs (as the task runner does after
+    each task: ``scale.runner.release_compiled_programs`` says why). The suite builds hundreds
+    of distinct programs in one process: without this, at ~94% of it the process reached
+    ``vm.max_map_count`` and died inside a compile (SIGSEGV in CI, SIGABRT here). Programs a
+    later module needs again load from the persistent compilation cache."""
     yield
-    jax.clear_caches()
+    release_compiled_programs()
     gc.collect()
 
 

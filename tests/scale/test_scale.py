@@ -90,7 +90,7 @@ def compile_square(size: int) -> int:
     return _SQUARE._cache_size()
 
 
-def test_each_task_leaves_no_compiled_program_behind(tmp_path):
+def test_each_task_leaves_no_compiled_program_behind():
     """A process runs task after task (a sweep's arms): each one's compiled programs are
     dropped when it ends, or a few dozen distinct configs reach the kernel's cap on memory
     mappings and the process dies inside a compile (``runner.release_compiled_programs``)."""
