@@ -2,6 +2,8 @@
 constant planes, a plane of item values, or FiLM; and how the network sees the grid
 (``PPOConfig.egocentric``)."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,6 +16,8 @@ from gpbppo.networks import (
     item_values,
     layer_names,
     make_network,
+    mask_logits,
+    no_op_actions,
 )
 from gpbppo.ppo import PPOConfig
 
@@ -117,8 +121,54 @@ def test_egocentric_network_convolves_the_larger_view_and_needs_an_agent_plane()
         make_network(PPOConfig(env_id="deep-sea-treasure-v0", egocentric=True), dst)
 
 
+@pytest.mark.parametrize("env_id", ["gather-2obj", "gather-3obj"])
+def test_no_op_actions_are_exactly_those_the_environment_leaves_in_place(env_id):
+    """Over random layouts with walls and states after random actions, an action is masked
+    iff ``GatheringEnv.step`` leaves the agent where it is and collects nothing."""
+    env, params = make(env_id)
+    walls = jax.random.uniform(jax.random.PRNGKey(1), params.walls.shape) < 0.2
+    params = dataclasses.replace(params, walls=walls)
+    for seed in range(40):
+        key = jax.random.PRNGKey(seed)
+        obs, state = env.reset(key, params)
+        for action in jax.random.randint(key, (seed % 7,), 0, 8):  # a few steps in
+            obs, state, *_ = env.step(key, state, action, params)
+        masked = np.asarray(
+            no_op_actions(obs, env.free_channel, env.agent_channel, env.item_channels)
+        )
+        for action in range(8):
+            _, after, reward, *_ = env.step(key, state, action, params)
+            stays = bool((after.agent_pos == state.agent_pos).all()) and not reward.any()
+            assert masked[action] == stays, (seed, action)
+
+
+def test_masked_network_never_samples_a_no_op_and_needs_a_gathering_grid():
+    env, params = make("gather-2obj")
+    network = make_network(PPOConfig(mask_no_ops=True, **SMALL), env)
+    variables = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    keys = jax.random.split(jax.random.PRNGKey(2), 64)
+    obs = jax.vmap(lambda k: env.reset(k, params)[0])(keys)
+    logits, _ = network.apply(variables, obs, jnp.full((64, 2), 0.5))
+    masked = no_op_actions(obs, env.free_channel, env.agent_channel, env.item_channels)
+    probs = jax.nn.softmax(logits)
+    assert float(jnp.where(masked, probs, 0.0).max()) == 0.0
+    np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-6)
+    assert bool((~masked).any(-1).all())  # open grids: some action always moves the agent
+    walled_in = mask_logits(jnp.zeros((1, 8)), jnp.ones((1, 8), bool))
+    np.testing.assert_array_equal(walled_in, jnp.zeros((1, 8)))  # nothing to mask to
+    dst, _ = make("deep-sea-treasure-v0")
+    with pytest.raises(ValueError, match="mask_no_ops needs"):
+        make_network(PPOConfig(env_id="deep-sea-treasure-v0", mask_no_ops=True), dst)
+
+
 @pytest.mark.parametrize(
-    "field", [("preference_input", "weighted"), ("preference_input", "film"), ("egocentric", True)]
+    "field",
+    [
+        ("preference_input", "weighted"),
+        ("preference_input", "film"),
+        ("egocentric", True),
+        ("mask_no_ops", True),
+    ],
 )
 def test_each_input_trains_and_reloads(field, tmp_path):
     from conftest import TINY

@@ -169,7 +169,11 @@ class ActorCritic(nn.Module):
         egocentric: see the grid re-centred on the agent (``egocentric_view``) instead of as
             it is (the thesis); the trunk then convolves a ``(2H - 1, 2W - 1)`` grid.
         agent_channel: the observation's agent plane (``GatheringEnv.agent_channel``); for
-            ``egocentric``.
+            ``egocentric`` and ``mask_no_ops``.
+        mask_no_ops: give the actions that would leave the agent in place probability 0
+            (``no_op_actions``; needs ``free_channel``, ``agent_channel`` and
+            ``item_channels``).
+        free_channel: the observation's free plane (``GatheringEnv.free_channel``).
     """
 
     num_actions: int
@@ -182,10 +186,15 @@ class ActorCritic(nn.Module):
     item_channels: tuple[int, int] | None = None
     egocentric: bool = False
     agent_channel: int | None = None
+    mask_no_ops: bool = False
+    free_channel: int | None = None
 
     @nn.compact
     def __call__(self, obs: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
         batch_shape = obs.shape[:-3]
+        no_op = None
+        if self.mask_no_ops:  # from the grid as it is, before any re-centring
+            no_op = no_op_actions(obs, self.free_channel, self.agent_channel, self.item_channels)
         if self.egocentric:  # before the constant planes, which stay constant everywhere
             obs = egocentric_view(obs, self.agent_channel)
         x = augment(obs, preference)
@@ -206,8 +215,11 @@ class ActorCritic(nn.Module):
         logits, values = heads(
             x, w, self.num_actions, self.num_objectives, self.head_features, self.precision
         )
+        logits = logits.reshape(*batch_shape, self.num_actions)
+        if no_op is not None:
+            logits = mask_logits(logits, no_op)
         return (
-            logits.reshape(*batch_shape, self.num_actions),
+            logits,
             values.reshape(*batch_shape, self.num_objectives),
         )
 
@@ -268,6 +280,47 @@ def egocentric_view(obs: jax.Array, agent_channel: int | None) -> jax.Array:
     rows = jnp.einsum("...p,pih->...ih", agent.sum(-1), shifts(height).astype(obs.dtype))
     cols = jnp.einsum("...q,qjw->...jw", agent.sum(-2), shifts(width).astype(obs.dtype))
     return jnp.einsum("...ih,...hwc,...jw->...ijc", rows, obs, cols)
+
+
+def no_op_actions(
+    obs: jax.Array, free_channel: int | None, agent_channel: int | None, item_channels
+) -> jax.Array:
+    """Which of the gathering grids' 8 actions would leave the agent where it is: ``obs (...,
+    H, W, C)`` -> ``(..., 8)`` bool. Moves 0-3 (up, down, left, right) go nowhere into a wall,
+    the border or an item; collects 4-7 towards the same directions go nowhere unless an item
+    is there (``GatheringEnv.step``). So in each direction exactly one of the two moves the
+    agent, or neither (a wall or the border).
+
+    Each neighbour of the agent's cell is read as ``sum_{h, w} agent[h, w] x[h + dr, w + dc]``
+    over the planes padded by one cell of zeros (beyond the border: no free cell, no item).
+    """
+    if free_channel is None or agent_channel is None or item_channels is None:
+        raise ValueError("mask_no_ops needs the gathering grids' free, agent and item planes")
+    height, width = obs.shape[-3], obs.shape[-2]
+    agent = obs[..., agent_channel]
+    first, stop = item_channels
+    item = (obs[..., first:stop].sum(-1) > 0).astype(obs.dtype)
+    free = obs[..., free_channel]
+    pad = [(0, 0)] * (obs.ndim - 3) + [(1, 1), (1, 1)]
+    free, item = jnp.pad(free, pad), jnp.pad(item, pad)
+
+    def neighbour(plane: jax.Array, dr: int, dc: int) -> jax.Array:
+        shifted = plane[..., 1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width]
+        return (agent * shifted).sum((-2, -1)) > 0
+
+    offsets = ((-1, 0), (1, 0), (0, -1), (0, 1))  # up, down, left, right
+    has_item = jnp.stack([neighbour(item, dr, dc) for dr, dc in offsets], -1)
+    is_free = jnp.stack([neighbour(free, dr, dc) for dr, dc in offsets], -1)
+    return jnp.concatenate([~is_free | has_item, ~has_item], -1)
+
+
+def mask_logits(logits: jax.Array, masked: jax.Array) -> jax.Array:
+    """``logits (..., A)`` with the ``masked (..., A)`` actions at a large negative value, so
+    their probability is exactly 0 in float32 (a finite value, not -inf: the entropy's
+    ``p log p`` stays 0 rather than NaN). Where every action is masked (an agent walled in on
+    all four sides) the logits are left as they are."""
+    masked = masked & ~masked.all(-1, keepdims=True)
+    return jnp.where(masked, jnp.asarray(-1e9, logits.dtype), logits)
 
 
 def modulate(x: jax.Array, w: jax.Array, name: str) -> jax.Array:
@@ -481,6 +534,11 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
             "egocentric needs a grid observation with an agent plane (the gathering grids); "
             f"this environment observes {tuple(env.observation_shape)}"
         )
+    if config.mask_no_ops and getattr(env, "free_channel", None) is None:
+        raise ValueError(
+            "mask_no_ops needs the gathering grids' observation (free, agent and item planes); "
+            f"this environment observes {tuple(env.observation_shape)}"
+        )
     if len(env.observation_shape) == 1:
         return MLPActorCritic(
             num_actions=env.num_actions,
@@ -509,4 +567,6 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
         item_channels=getattr(env, "item_channels", None),
         egocentric=config.egocentric,
         agent_channel=getattr(env, "agent_channel", None),
+        mask_no_ops=config.mask_no_ops,
+        free_channel=getattr(env, "free_channel", None),
     )

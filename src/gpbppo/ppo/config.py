@@ -101,6 +101,11 @@ class PPOConfig:
     """Gathering grids: the network sees the grid re-centred on the agent, a (2H-1, 2W-1)
     view in which cells beyond the border read as walls (``networks.egocentric_view``). The
     thesis sees the grid as it is."""
+    mask_no_ops: bool = False
+    """Gathering grids: the actions that would leave the agent where it is (a move into a wall,
+    the border or an item; a collect towards a cell without an item) get probability 0, read
+    from the observation (``networks.no_op_actions``). No optimal plan takes one, so the
+    optimum is unchanged. The thesis samples all 8 actions."""
     conv_features: tuple[int, ...] = (32, 32)
     """Channels of each 3x3 conv layer of the grid trunk (gathering environments)."""
     trunk_features: int = 128

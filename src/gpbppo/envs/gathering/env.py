@@ -87,6 +87,11 @@ class GatheringEnv(AutoReset):
         return (self.height, self.width, 2 + self.num_objectives + self.observes_time)
 
     @property
+    def free_channel(self) -> int:
+        """The observation's free plane (1 where there is no wall)."""
+        return 0
+
+    @property
     def agent_channel(self) -> int:
         """The observation's agent plane (one-hot)."""
         return 1
