@@ -19,6 +19,7 @@ import numpy as np
 
 from gpbppo import mixed_precision
 from gpbppo.distributions import Categorical, Distribution, GaussianHead
+from gpbppo.envs.gathering.env import DIRECTIONS
 from gpbppo.mixed_precision import FLOAT32, check_precision
 
 if TYPE_CHECKING:  # annotations only: the config's package imports this module
@@ -308,7 +309,7 @@ def no_op_actions(
         shifted = plane[..., 1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width]
         return (agent * shifted).sum((-2, -1)) > 0
 
-    offsets = ((-1, 0), (1, 0), (0, -1), (0, 1))  # up, down, left, right
+    offsets = [(int(dr), int(dc)) for dr, dc in np.asarray(DIRECTIONS)]  # the env's own moves
     has_item = jnp.stack([neighbour(item, dr, dc) for dr, dc in offsets], -1)
     is_free = jnp.stack([neighbour(free, dr, dc) for dr, dc in offsets], -1)
     return jnp.concatenate([~is_free | has_item, ~has_item], -1)
