@@ -148,12 +148,31 @@ def test_evaluate_against_the_thesis_objectives_optimum(tmp_path, capsys):
     assert "thesis objective" in lines[1] and lines[-2].startswith("thesis objective:")
 
 
-def test_discounted_optimum_refuses_a_run_that_observed_time(trained, capsys):
+def test_discounted_optimum_of_a_run_that_observed_time_is_its_own_objectives(trained, capsys):
+    """A run that observes time learned the discounted return within the horizon: its cap is
+    that objective's (``gpbppo optimum --discounted GAMMA --horizon-terminal`` alone), not the
+    thesis' infinite-horizon one."""
     # the default preset on the grids (aligned) observes time
     assert json.loads((trained / "run.json").read_text())["config"]["observe_time"] is True
-    assert main(["evaluate", str(trained), "--episodes", "2", "--discounted-optimum"]) == 2
-    err = capsys.readouterr().err
-    assert "observes time" in err and len(err.strip().splitlines()) == 1
+    prefs = ["--preference", "0.9,0.1", "--episodes", "30"]
+    assert main(["evaluate", str(trained), *prefs, "--discounted-optimum", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["results"]
+    assert row["discounted_horizon_terminal"] is True and row["discounted_gamma"] == 0.995
+    assert main(["optimum", *prefs, "--discounted", "0.995", "--horizon-terminal", "--json"]) == 0
+    (own,) = json.loads(capsys.readouterr().out)["results"]
+    assert own["discounted_optimum_mean"] == pytest.approx(row["discounted_optimum_mean"])
+    assert main(["optimum", *prefs, "--discounted", "0.995", "--json"]) == 0
+    (thesis,) = json.loads(capsys.readouterr().out)["results"]
+    # the thesis' objective gives up several % at [0.9,0.1] (docs/spec.md §5.4), its own less
+    assert thesis["discounted_optimum_mean"] < own["discounted_optimum_mean"]
+    assert own["discounted_optimum_mean"] <= own["optimum_mean"] + 1e-9
+    assert main(["evaluate", str(trained), *prefs, "--discounted-optimum"]) == 0
+    assert (
+        "own objective (the return discounted at 0.995, counted within the horizon"
+        in (capsys.readouterr().out.splitlines()[-1])
+    )
+    assert main(["optimum", *prefs, "--horizon-terminal"]) == 2
+    assert "give both" in capsys.readouterr().err
     with pytest.raises(SystemExit) as refused:
         main(["optimum", "--discounted", "1"])
     assert refused.value.code == 2

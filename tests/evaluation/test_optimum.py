@@ -66,17 +66,19 @@ def gain(reward, new_pos, params, score):
     return (np.asarray(score["region_preferences"], np.float64)[region] * reward).sum(-1)
 
 
-def brute_force(env, params, agent, items, horizon, score) -> float:
-    """The best return over all ``8^T`` action sequences, stepped by the real environment.
+def brute_force(env, params, agent, items, horizon, score, gamma=1.0) -> float:
+    """The best return over all ``8^T`` action sequences, stepped by the real environment
+    (with ``gamma``, of the discounted return ``sum_{t < T} gamma^t w . r_t``).
 
     A forward search over the distinct states reached after each step, keeping the best
-    return so far for each: a state's future does not depend on how it was reached, so this
-    is the maximum over every sequence, without enumerating them one by one.
+    return so far for each: a state's future does not depend on how it was reached (all of a
+    frontier's states are at the same step), so this is the maximum over every sequence,
+    without enumerating them one by one.
     """
     num_items = int((items > 0).sum())
     capacity = env.height * env.width * 2**num_items * 8  # every (cell, item subset, action)
     frontier = {(int(agent[0]), int(agent[1]), items.astype(np.int32).tobytes()): 0.0}
-    for _ in range(horizon):
+    for t in range(horizon):
         keys = list(frontier)
         pos = np.repeat(np.array([k[:2] for k in keys], np.int32), 8, axis=0)
         grid = np.stack([np.frombuffer(k[2], np.int32).reshape(items.shape) for k in keys])
@@ -95,7 +97,7 @@ def brute_force(env, params, agent, items, horizon, score) -> float:
         scores = gain(np.asarray(reward, np.float64)[:count], new_pos, params, score)
         before = np.repeat([frontier[k] for k in keys], 8)
         following: dict = {}
-        for p, g, total in zip(new_pos, new_items, before + scores, strict=True):
+        for p, g, total in zip(new_pos, new_items, before + gamma**t * scores, strict=True):
             key = (int(p[0]), int(p[1]), g.tobytes())
             following[key] = max(following.get(key, -1.0), float(total))
         frontier = following
@@ -321,6 +323,62 @@ def test_the_thesis_objective_plan_matches_value_iteration(seed):
         assert (
             plans.returns[0] <= solve(env, params, agent, items, horizon, score).returns[0] + 1e-9
         )
+
+
+def discounted_replay(env, params, agent, items, actions, score, gamma) -> float:
+    """``sum_t gamma^t w . r_t`` of ``actions`` (``-1``: the plan has ended), stepped by the
+    real environment."""
+    total, pos, grid = 0.0, np.asarray(agent, np.int32)[None], np.asarray(items, np.int32)[None]
+    for t, action in enumerate(actions[actions >= 0]):
+        step = step_batch(env, pos, grid, np.asarray([action], np.int32), params)
+        pos, grid, reward = (np.asarray(x) for x in step)
+        total += gamma**t * float(gain(np.asarray(reward, np.float64), pos, params, score)[0])
+    return total
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_finite_horizon_objective_plan_matches_exhaustive_search(seed):
+    """With ``gamma`` and ``horizon_terminal``, the plans are those of the discounted return
+    counted within ``T`` steps (a learner that observes time, ``observe_time``): their
+    discounted return is the best over all action sequences, their return what they collect,
+    never above the optimum; at ``gamma = 1`` they reach the optimum."""
+    rng = np.random.default_rng(200 + seed)
+    shapes = [(4, 4), (3, 5)][seed % 2]
+    kinds = [0, 1, 1, 0] if seed % 2 else [0, 1, 2]
+    env, params, agent, items, k = tiny_case(rng, shapes, kinds, wall_fraction=0.2)
+    score = tiny_score(rng, k, by_region=seed % 4 == 3)
+    gamma = [0.6, 0.9][seed % 2]  # steep discounts, where order and total disagree most
+    for horizon in (0, 3, int(rng.integers(4, 8))):
+        own = {**score, "gamma": gamma, "horizon_terminal": True}
+        plans = solve(env, params, agent, items, horizon, own)
+        expected = brute_force(env, params, agent, items, horizon, score, gamma=gamma)
+        got = discounted_replay(env, params, agent, items, plans.actions[0], score, gamma)
+        assert got == pytest.approx(expected, rel=1e-5, abs=1e-7), horizon
+        total, counts = replay(env, params, agent, items, plans.actions[0], score)
+        assert plans.returns[0] == pytest.approx(total, abs=1e-9)
+        np.testing.assert_array_equal(counts, plans.objective_counts[0])
+        optimum = solve(env, params, agent, items, horizon, score).returns[0]
+        assert plans.returns[0] <= optimum + 1e-9
+        at_one = solve(env, params, agent, items, horizon, {**own, "gamma": 1.0})
+        assert at_one.returns[0] == pytest.approx(optimum, abs=1e-6)
+
+
+def test_the_finite_horizon_objective_is_not_capped_on_gather_2obj():
+    """The project preset's objective (time observed, horizon terminal, gamma 0.995) keeps
+    its plans within 0.5% of the optimum of the same layouts at every selected preference
+    (docs/spec.md §5.4), unlike the thesis' (96% at [0.7,0.3]); out-of-range settings are
+    refused in one line."""
+    env, params = gpbppo.make("gather-2obj")
+    keys = scenario_reset_keys(jax.random.PRNGKey(4), 100)
+    for w in ([1.0, 0.0], [0.9, 0.1], [0.7, 0.3], [0.5, 0.5]):
+        optimum = optimum_of_episodes(env, params, keys, w).returns
+        own = optimum_of_episodes(env, params, keys, w, gamma=0.995, horizon_terminal=True)
+        assert (own.returns <= optimum + 1e-9).all()
+        assert own.returns.mean() / optimum.mean() > 0.995
+    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\] for the finite"):
+        optimum_of_episodes(env, params, keys, [0.5, 0.5], gamma=1.5, horizon_terminal=True)
+    with pytest.raises(ValueError, match="horizon_terminal needs gamma"):
+        optimum_of_episodes(env, params, keys, [0.5, 0.5], horizon_terminal=True)
 
 
 def test_the_thesis_objective_caps_below_the_optimum_on_gather_2obj():

@@ -39,29 +39,34 @@ def evaluation_rows(
     docs/spec.md §5.2 ceiling and the fraction of it (``None`` where none is tabulated; kept
     for old readers of ``--json``) and the thesis' GPB PPO figure (``None`` where there is
     none). ``discounted``: also the optimum of the thesis' objective at the policy's own
-    gamma (docs/spec.md §5.4) and the fractions against it (``paired_summary``); a policy
-    that observed time did not learn that objective, and is refused."""
+    gamma (docs/spec.md §5.4) and the fractions against it (``paired_summary``); for a policy
+    that observed time, of the objective it learned instead: the discounted return within the
+    horizon (``horizon_terminal``)."""
     import jax
 
     from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
     from gpbppo.evaluation.rollout import evaluate
     from gpbppo.reference import ceiling, thesis_gpb
 
-    if discounted and policy.config.observe_time:
-        raise ValueError(
-            "--discounted-optimum: this run observes time (observe_time), so it was not "
-            "trained on the thesis' infinite-horizon objective whose optimum that is"
-        )
     key = jax.random.PRNGKey(seed)
     results = evaluate(policy, prefs, episodes, key, greedy=greedy, progress=progress)
     rows = results.summary()
     optimum = evaluation_optimum(policy, results, key)
     own = None
     if discounted and optimum is not None:
-        own = evaluation_optimum(policy, results, key, gamma=policy.config.gamma)
+        own = evaluation_optimum(
+            policy,
+            results,
+            key,
+            gamma=policy.config.gamma,
+            horizon_terminal=policy.config.observe_time,
+        )
     if optimum is not None:
         for row, paired in zip(rows, paired_summary(results, optimum, own), strict=True):
             row.update(paired)
+            if own is not None:  # which objective's cap: the run's own (docs/spec.md §5.4)
+                row["discounted_gamma"] = policy.config.gamma
+                row["discounted_horizon_terminal"] = policy.config.observe_time
     for row in rows:
         bound = ceiling(policy.env_id, row["preference"])
         row["ceiling"] = bound
@@ -108,10 +113,16 @@ def print_table(rows: list[dict]) -> None:
             f"{items:>20} {thesis:>7}"
         )
     if discounted:
+        gamma = rows[0]["discounted_gamma"]
+        objective = (
+            f"the run's own objective (the return discounted at {gamma}, counted within the "
+            "horizon: it observes time)"
+            if rows[0]["discounted_horizon_terminal"]
+            else f"the thesis' objective (infinite horizon, discounted at the run's {gamma})"
+        )
         print(
-            "cap: the return of the thesis' objective's optimal plans (infinite horizon, "
-            "discounted at the run's gamma, docs/spec.md §5.4) as % of the optimum; % of cap: "
-            "the policy's paired % of it"
+            f"cap: the return of the optimal plans of {objective}, docs/spec.md §5.4, as % of "
+            "the optimum; % of cap: the policy's paired % of it"
         )
 
 
@@ -268,7 +279,12 @@ def _evaluate_mo(args: argparse.Namespace, policy) -> int:
 
 
 def optimum_rows(
-    env_id: str, prefs, episodes: int, seed: int, gamma: float | None = None
+    env_id: str,
+    prefs,
+    episodes: int,
+    seed: int,
+    gamma: float | None = None,
+    horizon_terminal: bool = False,
 ) -> list[dict]:
     """The mean optimum (± its standard error) at each preference of ``prefs (P, K)`` over
     ``episodes`` layouts per preference: the layouts ``evaluate`` draws for ``seed`` (episode
@@ -276,7 +292,9 @@ def optimum_rows(
     the ``optimum_mean`` of ``gpbppo evaluate --seed`` at the same preference list. Each row
     also holds the optimal plans' mean items per objective and the seconds it took; with
     ``gamma``, the mean return of the thesis' objective's optimal plans at that discount
-    (docs/spec.md §5.4) and their paired fraction of the optimum ± its standard error."""
+    (docs/spec.md §5.4; with ``horizon_terminal``, of the discounted return within the horizon,
+    a learner's that observes time) and their paired fraction of the optimum ± its standard
+    error."""
     import jax
     import numpy as np
 
@@ -307,7 +325,9 @@ def optimum_rows(
             }
         )
         if gamma is not None:
-            own = optimum_of_episodes(env, params, layouts, w, gamma=gamma)
+            own = optimum_of_episodes(
+                env, params, layouts, w, gamma=gamma, horizon_terminal=horizon_terminal
+            )
             cap = paired_fraction(own.returns, returns)
             rows[-1].update(
                 {
@@ -341,7 +361,11 @@ def cmd_optimum(args: argparse.Namespace) -> int:
     else:
         raise ValueError("give --preference for an environment without selected preferences")
     start = time.perf_counter()
-    rows = optimum_rows(env_id, prefs, args.episodes, args.seed, args.discounted)
+    if args.horizon_terminal and args.discounted is None:
+        raise ValueError("--horizon-terminal qualifies --discounted GAMMA: give both")
+    rows = optimum_rows(
+        env_id, prefs, args.episodes, args.seed, args.discounted, args.horizon_terminal
+    )
     seconds = time.perf_counter() - start
     horizon = int(params.max_steps)
     if args.json:
@@ -351,6 +375,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
             "seed": args.seed,
             "horizon": horizon,
             "discounted_gamma": args.discounted,
+            "discounted_horizon_terminal": args.horizon_terminal,
             "seconds": seconds,
             "results": rows,
         }
@@ -361,7 +386,8 @@ def cmd_optimum(args: argparse.Namespace) -> int:
         f"preference, horizon {horizon} (the layouts `gpbppo evaluate --seed {args.seed}` plays)"
     )
     own = args.discounted is not None
-    extra = f" {'thesis objective':>16} {'% optimum':>11}" if own else ""
+    name = "own objective" if args.horizon_terminal else "thesis objective"
+    extra = f" {name:>16} {'% optimum':>11}" if own else ""
     print(f"{'preference':<18} {'optimum':>15}{extra} {'items per objective':>20} {'seconds':>8}")
     for row in rows:
         se = "" if row["optimum_se"] is None else f" ± {row['optimum_se']:.3f}"
@@ -375,7 +401,13 @@ def cmd_optimum(args: argparse.Namespace) -> int:
         print(
             f"{format_preference(row['preference']):<18} {cells} {items:>20} {row['seconds']:>8.2f}"
         )
-    if own:
+    if own and args.horizon_terminal:
+        print(
+            f"own objective: the return of the plans optimal for the return discounted at "
+            f"{args.discounted} within the {horizon} steps, which a learner that observes time "
+            "and treats the horizon as terminal optimises (docs/spec.md §5.4); % optimum: paired"
+        )
+    elif own:
         print(
             f"thesis objective: the return within {horizon} steps of the plans optimal for the "
             f"infinite-horizon return discounted at {args.discounted}, which a learner that "
@@ -469,9 +501,11 @@ def add_parsers(sub) -> None:
     e.add_argument(
         "--discounted-optimum",
         action="store_true",
-        help="gathering grids, runs that do not observe time: also the optimum of the thesis' "
-        "objective (infinite horizon, discounted at the run's gamma; docs/spec.md §5.4), its "
-        "%% of the optimum and the policy's %% of it (gather-3obj: 0.4-2 s per episode)",
+        help="gathering grids: also the optimum of the objective the run was trained on "
+        "(docs/spec.md §5.4; the return discounted at the run's gamma: over an infinite horizon "
+        "for a run that does not observe time, the thesis', within the horizon for one that "
+        "does), its %% of the optimum and the policy's %% of it (gather-3obj: 0.4-2 s per "
+        "episode; within the horizon, a gather-3obj layout may hold at most 16 items of positive value)",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
@@ -502,6 +536,12 @@ def add_parsers(sub) -> None:
         help="also the return of the plans optimal for the thesis' objective, the "
         "infinite-horizon return discounted at GAMMA (e.g. 0.995; docs/spec.md §5.4), and "
         "its paired %% of the optimum (gather-3obj: 0.4-2 s per layout)",
+    )
+    o.add_argument(
+        "--horizon-terminal",
+        action="store_true",
+        help="with --discounted: the return discounted at GAMMA within the horizon instead, the "
+        "objective of a run that observes time (observe_time, the project preset's)",
     )
     o.add_argument("--json", action="store_true", help="print JSON instead of a table")
     o.set_defaults(func=cmd_optimum)

@@ -78,6 +78,9 @@ _OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1))
 _MEMORY_BUDGET = 256 * 2**20
 # the most items of positive value within reach of one layout: the table is 2^n x n entries
 MAX_ITEMS = 22
+# bytes the finite-horizon discounted programme may hold for one layout (table and the widest
+# layer's temporaries): 12 items over 25 steps take 20 MiB, 16 over 40 0.7 GiB, 18 3.4 GiB
+_FINITE_TABLE_BUDGET = 1 << 30
 
 
 @dataclass(frozen=True)
@@ -299,6 +302,109 @@ def _discounted_table(n: int):
     return table_of
 
 
+def _finite_discounted_orders(
+    start_dist: np.ndarray,
+    item_dist: np.ndarray,
+    values: np.ndarray,
+    gamma: float,
+    horizon: int,
+) -> list[list[int]]:
+    """The order (item indices) of largest discounted value counted within ``horizon`` steps,
+    per layout of a batch: the objective of a learner that observes the time to go and treats
+    the horizon as terminal (``observe_time``; module docstring, "The learner's own objective").
+
+    Args:
+        start_dist: ``(B, n)`` steps from the start to each item (all within ``horizon``).
+        item_dist: ``(B, n, n)`` steps from item ``i`` to item ``j``.
+        values: ``(B, n)`` positive item values.
+        gamma: the discount, in ``(0, 1]``.
+        horizon: ``T``.
+
+    Returns ``B`` orders, each ending within ``T`` steps (possibly fewer than ``n`` items:
+    the horizon ends the episode).
+    """
+    batch, n = start_dist.shape
+    if n == 0:
+        return [[] for _ in range(batch)]
+    bits = 1 << np.arange(n)
+    # the reward of an item collected after a steps is discounted by gamma^(a - 1)
+    discount = (gamma ** (np.arange(horizon + 1, dtype=np.float64) - 1.0)).astype(np.float32)
+    dist = np.minimum(item_dist, horizon + 1).astype(np.int32)
+    first = np.minimum(start_dist, horizon + 1).astype(np.int32)
+    table_of = _finite_discounted_table(n, horizon)
+    orders = []
+    for b in range(batch):
+        values_b = np.asarray(values[b], np.float32)
+        table = np.asarray(table_of(first[b], dist[b], values_b, discount))  # (T+1, 2^n, n)
+        t, subset, j = np.unravel_index(int(np.argmax(table)), table.shape)
+        if table[t, subset, j] <= 0:  # no item within reach
+            orders.append([])
+            continue
+        order = [int(j)]
+        while subset != bits[j]:  # the predecessor whose value plus j's reward gives the entry
+            gain = discount[t] * values_b[j]
+            rest = subset ^ int(bits[j])
+            before = t - dist[b, :, j]  # (n,) when each other item was reached
+            ok = (before >= 0) & ((rest & bits) != 0)
+            candidates = np.where(ok, table[np.maximum(before, 0), rest, np.arange(n)], -np.inf)
+            i = int(np.argmax(candidates + gain))
+            t, subset, j = int(before[i]), rest, i
+            order.append(j)
+        orders.append(order[::-1])
+    return orders
+
+
+def _finite_table_bytes(n: int, horizon: int) -> int:
+    """Bytes ``_finite_discounted_table`` holds for ``n`` items: its float32 table and about
+    four temporaries of the widest layer's ``(T+1, L, m, m)`` gathers."""
+    widest = max((comb(n, m) * m * m for m in range(n + 1)), default=0)
+    return 4 * (horizon + 1) * ((1 << n) * n + 4 * widest)
+
+
+@cache
+def _finite_discounted_table(n: int, horizon: int):
+    """The compiled programme of ``_finite_discounted_orders`` for ``n`` items and ``T =
+    horizon``: ``(start (n,), dist (n, n), values (n,), discount (T+1,)) -> table (T+1, 2^n,
+    n)``, ``table[t, S, j]`` the largest discounted value of an order that collects exactly the
+    set ``S``, ending on ``j`` after ``t`` steps (``-1`` where no order does).
+
+    Subset layers by size: for a set ``S`` with member ``j`` and the rest ``R = S - j``,
+    ``table[t, S, j] = max_{i in R} table[t - d(i, j), R, i] + discount[t] v_j``. The time
+    axis is what Held-Karp's "fewest steps" cannot replace here: a slower order to the same
+    ``(S, j)`` may have collected its values earlier."""
+    bits = 1 << np.arange(n)
+    times = np.arange(horizon + 1)
+    layers = []
+    for layer in _subsets_by_size(n)[2:]:
+        members = np.nonzero((layer[:, None] & bits) != 0)[1].reshape(layer.size, -1)
+        layers.append((layer, members, layer[:, None] ^ bits[members]))
+    unreached = np.float32(-1.0)
+
+    @jax.jit
+    def table_of(start, dist, values, discount):
+        table = jnp.full((horizon + 1, 1 << n, n), unreached, jnp.float32)
+        within = start <= horizon
+        table = table.at[jnp.minimum(start, horizon), bits, jnp.arange(n)].set(
+            jnp.where(within, discount[jnp.minimum(start, horizon)] * values, unreached)
+        )
+        for layer, members, rest in layers:
+            size = members.shape[1]
+            # the last item j = members[:, a], its predecessor i = members[:, c] (c != a)
+            d = dist[members[:, None, :], members[:, :, None]]  # (L, a, c): d(i, j)
+            before = times[:, None, None, None] - d[None]  # (T+1, L, a, c)
+            prev = table[
+                jnp.maximum(before, 0), rest[None, :, :, None], members[None, :, None, :]
+            ]  # (T+1, L, a, c): table[t - d(i, j), S - j, i]
+            valid = (before >= 0) & (prev >= 0) & ~np.eye(size, dtype=bool)[None, None]
+            best = jnp.where(valid, prev, -jnp.inf).max(-1)  # (T+1, L, a)
+            gain = discount[:, None, None] * values[members][None]  # (T+1, L, a)
+            entry = jnp.where(jnp.isfinite(best), best + gain, unreached)
+            table = table.at[:, layer[:, None], members].set(entry)
+        return table
+
+    return table_of
+
+
 def _backtrack(f: np.ndarray, d: np.ndarray, subset: int, bits: np.ndarray) -> list[int]:
     """One order (item indices) that collects ``subset`` in ``min_j f[j, subset]`` steps, from
     one layout's table ``f (n, 2^n)`` and distances ``d (n, n)``."""
@@ -364,9 +470,10 @@ def optimal_plans(
     horizon: int,
     num_objectives: int | None = None,
     gamma: float | None = None,
+    horizon_terminal: bool = False,
 ) -> OptimalPlans:
     """The optimal return of each of ``E`` layouts within ``horizon`` steps, with a plan; or,
-    with ``gamma``, the plan of the thesis' objective and what it returns within ``horizon``.
+    with ``gamma``, the plan of a discounted objective and what it returns within ``horizon``.
 
     Args:
         walls: ``(H, W)`` bool, shared by all layouts.
@@ -381,6 +488,10 @@ def optimal_plans(
             over every reachable item (``_discounted_orders``), walked for ``horizon`` steps,
             its return the values it collects in them. The thesis' learner optimises that
             objective, so it is the best such a learner can do (docs/spec.md §5.4).
+        horizon_terminal: with ``gamma``, the discounted return counted within ``horizon``
+            steps only (``_finite_discounted_orders``; ``gamma`` in ``(0, 1]``): the objective
+            of a learner that observes the time to go and treats the horizon as terminal
+            (``PPOConfig.observe_time``), over the items within reach of ``horizon``.
 
     Returns ``OptimalPlans`` with leading shape ``(E,)``.
     """
@@ -392,7 +503,11 @@ def optimal_plans(
     horizon = int(horizon)
     if horizon < 0:
         raise ValueError(f"horizon must be >= 0, got {horizon}")
-    if gamma is not None and not 0.0 < gamma < 1.0:
+    if horizon_terminal and gamma is None:
+        raise ValueError("horizon_terminal needs gamma: it is a discounted objective")
+    if gamma is not None and horizon_terminal and not 0.0 < gamma <= 1.0:
+        raise ValueError(f"gamma must be in (0, 1] for the finite-horizon objective, got {gamma}")
+    if gamma is not None and not horizon_terminal and not 0.0 < gamma < 1.0:
         raise ValueError(f"gamma must be in (0, 1) for the discounted objective, got {gamma}")
     if agent_pos.shape[0] != num_layouts:
         raise ValueError(f"{agent_pos.shape[0]} agent positions for {num_layouts} layouts")
@@ -412,8 +527,9 @@ def optimal_plans(
     flat_weights = weights.reshape(num_layouts, -1)
 
     # the items worth visiting: positive value, within T of the start (docstring, point 5);
-    # the discounted objective knows no T: every reachable item pulls its order
-    within = dist[start] >= 0 if gamma is not None else reach[start] <= horizon
+    # the infinite-horizon objective knows no T: every reachable item pulls its order
+    infinite = gamma is not None and not horizon_terminal
+    within = dist[start] >= 0 if infinite else reach[start] <= horizon
     wanted = (flat_weights > 0) & within  # (E, H*W)
     cells = [np.flatnonzero(row) for row in wanted]
     sizes = np.array([len(c) for c in cells])
@@ -421,6 +537,14 @@ def optimal_plans(
         raise ValueError(
             f"a layout has {sizes.max()} items of positive value within reach; the exact "
             f"programme takes 2^n n^2 steps and is limited to n <= {MAX_ITEMS}"
+        )
+    if horizon_terminal and _finite_table_bytes(int(sizes.max(initial=0)), horizon) > (
+        _FINITE_TABLE_BUDGET
+    ):
+        raise ValueError(
+            f"a layout has {sizes.max()} items of positive value within reach of {horizon} "
+            f"steps; the finite-horizon discounted programme holds (T+1) 2^n n values and is "
+            f"limited to {_FINITE_TABLE_BUDGET // 2**20} MiB"
         )
     returns = np.zeros(num_layouts)
     orders: list[list[int]] = [[] for _ in range(num_layouts)]
@@ -439,6 +563,10 @@ def optimal_plans(
             if gamma is None:
                 best, best_orders = _held_karp(start_dist, item_dist, values, horizon)
                 returns[index] = best
+            elif horizon_terminal:
+                best_orders = _finite_discounted_orders(
+                    start_dist, item_dist, values, gamma, horizon
+                )
             else:
                 best_orders = _discounted_orders(start_dist, item_dist, values, gamma)
             for e, order in zip(index, best_orders, strict=True):
@@ -529,6 +657,7 @@ def optimum_of_episodes(
     horizon: int | None = None,
     region_preferences=None,
     gamma: float | None = None,
+    horizon_terminal: bool = False,
 ) -> OptimalPlans:
     """The optimum of the episodes a policy played, with one optimal plan each (or, with
     ``gamma``, the plan of the thesis' objective: ``optimal_plans``).
@@ -545,6 +674,8 @@ def optimum_of_episodes(
             (the region shift's, docs/spec.md §4.5; ``scenarios.region_preferences(env_id)`` for the
             presets): an item is worth its objective's weight in its cell's region.
         gamma: None, or the discount of the thesis' objective (``optimal_plans``).
+        horizon_terminal: with ``gamma``, the objective of a learner that observes time
+            (``optimal_plans``).
 
     Returns ``OptimalPlans`` with leading shape ``batch``.
     """
@@ -584,6 +715,7 @@ def optimum_of_episodes(
         horizon,
         num_objectives=env.num_objectives,
         gamma=gamma,
+        horizon_terminal=horizon_terminal,
     )
     return OptimalPlans(
         returns=plans.returns.reshape(batch),

@@ -80,21 +80,29 @@ def evaluation_optimum(
     first_index: int = 0,
     horizon: int | None = None,
     gamma: float | None = None,
+    horizon_terminal: bool = False,
 ) -> OptimalPlans | None:
     """The optimum of the episodes ``evaluate(policy, results.preferences, E, key,
     first_index=first_index, horizon=horizon)`` played, with leading shape ``(P, E)``; None
     for an environment other than the gathering grids, where no exact optimum is defined.
 
     ``key``, ``first_index`` and ``horizon`` must be the evaluation's own: they fix its layouts.
-    With ``gamma``, the plans are those of the thesis' objective at that discount and their
-    returns within the horizon (``optimum.optimal_plans``).
+    With ``gamma``, the plans are those of the thesis' objective at that discount (with
+    ``horizon_terminal``, of the discounted return within the horizon: a run that observes
+    time) and their returns within the horizon (``optimum.optimal_plans``).
     """
     if not policy.env_kind.gathering:
         return None
     num_preferences, num_episodes = results.returns.shape
     keys = evaluation_reset_keys(key, num_preferences, num_episodes, first_index)
     return optimum_of_episodes(
-        policy.env, policy.env_params, keys, results.preferences[:, None, :], horizon, gamma=gamma
+        policy.env,
+        policy.env_params,
+        keys,
+        results.preferences[:, None, :],
+        horizon,
+        gamma=gamma,
+        horizon_terminal=horizon_terminal,
     )
 
 
