@@ -44,7 +44,7 @@ truncation at ``T`` bootstrapped, the thesis' learner maximises the infinite-hor
 discounted return ``sum_t gamma^t r_t`` of a stationary policy. On a layout (deterministic,
 items collected by stepping in) such a policy is an order of the items of positive value walked
 along shortest paths, collecting item ``i`` after ``a_i`` steps for ``gamma^(a_i - 1) v_i``;
-``gamma=`` gives the order of largest discounted value (``_discounted_orders``: ``V[j, U] =
+``gamma=`` gives the order of largest discounted value (``discounted_orders``: ``V[j, U] =
 max_{i in U} gamma^d(j, i) (v_i + V[i, U - i])`` over the item ``j`` just collected and the set
 ``U`` left, every reachable item included, since one beyond ``T`` still pulls the order) and
 scores it over the real ``T`` steps: the best any learner of that objective can return, its
@@ -52,6 +52,14 @@ own cap. Passing an item on the way to another never beats visiting it first (th
 an earlier reward), so the order agrees with its walk. The table is float32 and compiled
 (XLA), ``O(2^n n^2)`` per layout: 1000 gather-2obj layouts in ~20 s, 0.4-2 s per gather-3obj
 layout with all 18 items in play (2-core machine, two to three other jobs beside).
+
+A learner that observes time (``PPOConfig.observe_time``: the time to go is an input, the
+horizon terminal) maximises another objective, the return discounted within the ``T`` steps.
+Its plans are orders too, but Held-Karp's "fewest steps to ``(S, j)``" no longer summarises a
+partial order (a slower one may have collected its values earlier), so the programme
+(``orders.finite_discounted_orders``) keeps the step reached: ``table[t, S, j]``, ``O(T 2^n
+n^2)``; 1000 gather-2obj layouts take ~25 s. At ``gamma`` 0.995 its plans reach 99.9-100% of
+the optimum on gather-2obj: that objective costs almost nothing, unlike the thesis' one.
 
 ``optimum_of_episodes`` computes it for the very episodes a policy plays: it resets the
 environment with the keys ``evaluation.rollout.evaluate`` (or the shifting-preference
@@ -62,14 +70,20 @@ be read as a fraction of the optimum of its own episodes, paired.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache, partial
+from functools import partial
 from math import comb
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from gpbppo.envs.gathering import EnvParams, EnvState, GatheringEnv
+from gpbppo.evaluation.orders import (
+    FINITE_TABLE_BUDGET,
+    discounted_orders,
+    finite_discounted_orders,
+    finite_table_bytes,
+    held_karp,
+)
 from gpbppo.preferences import validate_preference
 
 # (row, col) offsets of the actions up, down, left, right (moves 0-3, collects 4-7)
@@ -78,9 +92,6 @@ _OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1))
 _MEMORY_BUDGET = 256 * 2**20
 # the most items of positive value within reach of one layout: the table is 2^n x n entries
 MAX_ITEMS = 22
-# bytes the finite-horizon discounted programme may hold for one layout (table and the widest
-# layer's temporaries): 12 items over 25 steps take 20 MiB, 16 over 40 0.7 GiB, 18 3.4 GiB
-_FINITE_TABLE_BUDGET = 1 << 30
 
 
 @dataclass(frozen=True)
@@ -161,266 +172,6 @@ def region_weights(
     return padded[np.broadcast_to(region_map, items.shape), items]
 
 
-# ------------------------------------------------------------------- the programme itself
-def _subsets_by_size(n: int) -> list[np.ndarray]:
-    """The subsets of ``n`` items as bit masks, grouped by size: entry ``m`` is ``(C(n, m),)``."""
-    subsets = np.arange(1 << n, dtype=np.int64)
-    sizes = np.bitwise_count(subsets) if hasattr(np, "bitwise_count") else _popcount(subsets)
-    order = np.argsort(sizes, kind="stable")
-    return np.split(subsets[order], np.cumsum([comb(n, m) for m in range(n)]))
-
-
-def _popcount(x: np.ndarray) -> np.ndarray:
-    """Number of set bits of every entry of ``x`` (numpy < 2.0 has no ``bitwise_count``)."""
-    count = np.zeros_like(x)
-    while x.any():
-        count += x & 1
-        x = x >> 1
-    return count
-
-
-def _held_karp(
-    start_dist: np.ndarray, item_dist: np.ndarray, values: np.ndarray, horizon: int
-) -> tuple[np.ndarray, list[list[int]]]:
-    """Best value ``(B,)`` and one best order (item indices) per layout of a batch.
-
-    Args:
-        start_dist: ``(B, n)`` steps from the start to each item.
-        item_dist: ``(B, n, n)`` steps from item ``i`` to item ``j``.
-        values: ``(B, n)`` positive item values.
-        horizon: ``T``.
-    """
-    batch, n = start_dist.shape
-    best = np.zeros(batch)
-    if n == 0:
-        return best, [[] for _ in range(batch)]
-    inf = horizon + 1  # "not within T"; a sum of two stays inside the dtype's range
-    if 2 * inf > np.iinfo(np.uint16).max:
-        raise ValueError(f"horizon {horizon} is too long for the programme (at most 32766)")
-    dtype = np.uint8 if 2 * inf <= np.iinfo(np.uint8).max else np.uint16
-    bits = 1 << np.arange(n)
-    d = np.minimum(item_dist, inf).astype(dtype)  # (B, n, n)
-    # f[b, j, S]: fewest steps that collect exactly S ending on j. Subsets on the last axis:
-    # the min-plus step below is then n^2 flat passes over a layer, ~10x faster in numpy
-    # than broadcasting over a trailing item axis.
-    f = np.full((batch, n, 1 << n), inf, dtype)
-    f[:, np.arange(n), bits] = np.minimum(start_dist, inf)
-    best_set = np.zeros(batch, np.int64)
-    everyone = np.arange(batch)
-    for size, layer in enumerate(_subsets_by_size(n)[1:], start=1):
-        rows = np.take(f, layer, axis=2)  # (B, n, L), C-contiguous (f[:, :, layer] is not)
-        reach = rows.min(1) <= horizon  # (B, L)
-        member = (layer[:, None] & bits) != 0  # (L, n)
-        set_values = np.where(reach, values @ member.T, -1.0)  # (B, L)
-        top = set_values.argmax(1)
-        better = set_values[everyone, top] > best
-        best = np.where(better, set_values[everyone, top], best)
-        best_set = np.where(better, layer[top], best_set)
-        alive = reach.any(0)  # sets no layout reaches within T are never extended
-        if size == n or not alive.any():
-            break
-        if not alive.all():  # a fresh gather: masking the last axis of rows is ~3x slower
-            layer = layer[alive]
-            rows = np.take(f, layer, axis=2)
-        out = np.empty((batch, layer.size), dtype)
-        tmp = np.empty_like(out)
-        for j in range(n):
-            # out[b, s] = min_i rows[b, i, s] + d[b, i, j]; (i not in S: rows is inf there)
-            np.add(rows[:, 0], d[:, 0, j, None], out=out)
-            for i in range(1, n):
-                np.add(rows[:, i], d[:, i, j, None], out=tmp)
-                np.minimum(out, tmp, out=out)
-            lacking = (layer & bits[j]) == 0  # extend each set by an item it lacks
-            f[:, j, layer[lacking] | bits[j]] = np.minimum(out[:, lacking], inf)
-    orders = [_backtrack(f[b], d[b], int(best_set[b]), bits) for b in range(batch)]
-    return best, orders
-
-
-def _discounted_orders(
-    start_dist: np.ndarray, item_dist: np.ndarray, values: np.ndarray, gamma: float
-) -> list[list[int]]:
-    """The order (item indices) of largest infinite-horizon discounted value, per layout of a
-    batch: the thesis' objective (module docstring, "The thesis' objective").
-
-    Args:
-        start_dist: ``(B, n)`` steps from the start to each item (all reachable).
-        item_dist: ``(B, n, n)`` steps from item ``i`` to item ``j``.
-        values: ``(B, n)`` positive item values.
-        gamma: the discount, in ``(0, 1)``.
-
-    Returns ``B`` orders of all ``n`` items: with positive values every item is worth
-    collecting eventually, only the order is chosen.
-    """
-    batch, n = start_dist.shape
-    if n == 0:
-        return [[] for _ in range(batch)]
-    bits = 1 << np.arange(n)
-    discount = (gamma ** item_dist.astype(np.float64)).astype(np.float32)  # (B, n, n)
-    values = np.asarray(values, np.float32)
-    table_of = _discounted_table(n)
-    orders = []
-    for b in range(batch):
-        table = np.asarray(table_of(discount[b], values[b]))  # (n, 2^n)
-        left, order = (1 << n) - 1, []
-        reach = (gamma ** start_dist[b].astype(np.float64)).astype(np.float32)
-        while left:
-            members = np.flatnonzero(left & bits)
-            gain = reach[members] * (values[b, members] + table[members, left ^ bits[members]])
-            i = int(members[np.argmax(gain)])
-            order.append(i)
-            left ^= int(bits[i])
-            reach = discount[b, i]
-        orders.append(order)
-    return orders
-
-
-@cache
-def _discounted_table(n: int):
-    """The compiled programme of ``_discounted_orders`` for ``n`` items: ``(discount (n, n),
-    values (n,)) -> table (n, 2^n)``, ``table[j, U]`` the discounted value from item ``j``
-    (just collected) with the set ``U`` left, float32.
-
-    Subset layers by size, each a fixed gather from the one below: for a set ``U`` of size
-    ``m`` (``members (L, m)``, the rest ``U - i`` of each member ``i``), ``table[j, U] =
-    max_i discount[j, i] (values[i] + table[i, U - i])``. A set of all ``n`` is only left
-    from the start, so the layers stop at ``n - 1``. Compiled by XLA, the product and the max
-    fuse: 4x faster than numpy's temporaries for ``n = 12`` (measured on the 2-core machine)."""
-    bits = 1 << np.arange(n)
-    layers = []
-    for layer in _subsets_by_size(n)[1:-1]:
-        members = np.nonzero((layer[:, None] & bits) != 0)[1].reshape(layer.size, -1)
-        layers.append((layer, members, layer[:, None] ^ bits[members]))
-
-    @jax.jit
-    def table_of(discount: jax.Array, values: jax.Array) -> jax.Array:
-        table = jnp.zeros((n, 1 << n), jnp.float32)
-        for layer, members, rest in layers:
-            gain = values[members] + table[members, rest]  # (L, m)
-            table = table.at[:, layer].set((discount[:, members] * gain[None]).max(-1))
-        return table
-
-    return table_of
-
-
-def _finite_discounted_orders(
-    start_dist: np.ndarray,
-    item_dist: np.ndarray,
-    values: np.ndarray,
-    gamma: float,
-    horizon: int,
-) -> list[list[int]]:
-    """The order (item indices) of largest discounted value counted within ``horizon`` steps,
-    per layout of a batch: the objective of a learner that observes the time to go and treats
-    the horizon as terminal (``observe_time``; module docstring, "The learner's own objective").
-
-    Args:
-        start_dist: ``(B, n)`` steps from the start to each item (all within ``horizon``).
-        item_dist: ``(B, n, n)`` steps from item ``i`` to item ``j``.
-        values: ``(B, n)`` positive item values.
-        gamma: the discount, in ``(0, 1]``.
-        horizon: ``T``.
-
-    Returns ``B`` orders, each ending within ``T`` steps (possibly fewer than ``n`` items:
-    the horizon ends the episode).
-    """
-    batch, n = start_dist.shape
-    if n == 0:
-        return [[] for _ in range(batch)]
-    bits = 1 << np.arange(n)
-    # the reward of an item collected after a steps is discounted by gamma^(a - 1)
-    discount = (gamma ** (np.arange(horizon + 1, dtype=np.float64) - 1.0)).astype(np.float32)
-    dist = np.minimum(item_dist, horizon + 1).astype(np.int32)
-    first = np.minimum(start_dist, horizon + 1).astype(np.int32)
-    table_of = _finite_discounted_table(n, horizon)
-    orders = []
-    for b in range(batch):
-        values_b = np.asarray(values[b], np.float32)
-        table = np.asarray(table_of(first[b], dist[b], values_b, discount))  # (T+1, 2^n, n)
-        t, subset, j = np.unravel_index(int(np.argmax(table)), table.shape)
-        if table[t, subset, j] <= 0:  # no item within reach
-            orders.append([])
-            continue
-        order = [int(j)]
-        while subset != bits[j]:  # the predecessor whose value plus j's reward gives the entry
-            gain = discount[t] * values_b[j]
-            rest = subset ^ int(bits[j])
-            before = t - dist[b, :, j]  # (n,) when each other item was reached
-            ok = (before >= 0) & ((rest & bits) != 0)
-            candidates = np.where(ok, table[np.maximum(before, 0), rest, np.arange(n)], -np.inf)
-            i = int(np.argmax(candidates + gain))
-            t, subset, j = int(before[i]), rest, i
-            order.append(j)
-        orders.append(order[::-1])
-    return orders
-
-
-def _finite_table_bytes(n: int, horizon: int) -> int:
-    """Bytes ``_finite_discounted_table`` holds for ``n`` items: its float32 table and about
-    four temporaries of the widest layer's ``(T+1, L, m, m)`` gathers."""
-    widest = max((comb(n, m) * m * m for m in range(n + 1)), default=0)
-    return 4 * (horizon + 1) * ((1 << n) * n + 4 * widest)
-
-
-@cache
-def _finite_discounted_table(n: int, horizon: int):
-    """The compiled programme of ``_finite_discounted_orders`` for ``n`` items and ``T =
-    horizon``: ``(start (n,), dist (n, n), values (n,), discount (T+1,)) -> table (T+1, 2^n,
-    n)``, ``table[t, S, j]`` the largest discounted value of an order that collects exactly the
-    set ``S``, ending on ``j`` after ``t`` steps (``-1`` where no order does).
-
-    Subset layers by size: for a set ``S`` with member ``j`` and the rest ``R = S - j``,
-    ``table[t, S, j] = max_{i in R} table[t - d(i, j), R, i] + discount[t] v_j``. The time
-    axis is what Held-Karp's "fewest steps" cannot replace here: a slower order to the same
-    ``(S, j)`` may have collected its values earlier."""
-    bits = 1 << np.arange(n)
-    times = np.arange(horizon + 1)
-    layers = []
-    for layer in _subsets_by_size(n)[2:]:
-        members = np.nonzero((layer[:, None] & bits) != 0)[1].reshape(layer.size, -1)
-        layers.append((layer, members, layer[:, None] ^ bits[members]))
-    unreached = np.float32(-1.0)
-
-    @jax.jit
-    def table_of(start, dist, values, discount):
-        table = jnp.full((horizon + 1, 1 << n, n), unreached, jnp.float32)
-        within = start <= horizon
-        table = table.at[jnp.minimum(start, horizon), bits, jnp.arange(n)].set(
-            jnp.where(within, discount[jnp.minimum(start, horizon)] * values, unreached)
-        )
-        for layer, members, rest in layers:
-            size = members.shape[1]
-            # the last item j = members[:, a], its predecessor i = members[:, c] (c != a)
-            d = dist[members[:, None, :], members[:, :, None]]  # (L, a, c): d(i, j)
-            before = times[:, None, None, None] - d[None]  # (T+1, L, a, c)
-            prev = table[
-                jnp.maximum(before, 0), rest[None, :, :, None], members[None, :, None, :]
-            ]  # (T+1, L, a, c): table[t - d(i, j), S - j, i]
-            valid = (before >= 0) & (prev >= 0) & ~np.eye(size, dtype=bool)[None, None]
-            best = jnp.where(valid, prev, -jnp.inf).max(-1)  # (T+1, L, a)
-            gain = discount[:, None, None] * values[members][None]  # (T+1, L, a)
-            entry = jnp.where(jnp.isfinite(best), best + gain, unreached)
-            table = table.at[:, layer[:, None], members].set(entry)
-        return table
-
-    return table_of
-
-
-def _backtrack(f: np.ndarray, d: np.ndarray, subset: int, bits: np.ndarray) -> list[int]:
-    """One order (item indices) that collects ``subset`` in ``min_j f[j, subset]`` steps, from
-    one layout's table ``f (n, 2^n)`` and distances ``d (n, n)``."""
-    if subset == 0:
-        return []
-    j = int(np.argmin(f[:, subset]))
-    order = [j]
-    while subset != bits[j]:
-        prev = subset ^ int(bits[j])
-        cost = f[:, prev].astype(np.int64) + d[:, j]
-        i = int(np.flatnonzero(cost == f[j, subset])[0])
-        subset, j = prev, i
-        order.append(j)
-    return order[::-1]
-
-
 def _step_towards(walls: np.ndarray, dist: np.ndarray, pos: int, target: int) -> tuple[int, int]:
     """The first direction (0-3) whose neighbour of cell ``pos`` is one step nearer ``target``
     along a shortest path, and that neighbour's cell."""
@@ -485,11 +236,11 @@ def optimal_plans(
         num_objectives: ``K`` for ``objective_counts`` (default: the largest item kind).
         gamma: None, the optimum (Held-Karp over the items within reach of ``horizon``); or
             a discount in ``(0, 1)``: the order of largest infinite-horizon discounted value
-            over every reachable item (``_discounted_orders``), walked for ``horizon`` steps,
+            over every reachable item (``discounted_orders``), walked for ``horizon`` steps,
             its return the values it collects in them. The thesis' learner optimises that
             objective, so it is the best such a learner can do (docs/spec.md §5.4).
         horizon_terminal: with ``gamma``, the discounted return counted within ``horizon``
-            steps only (``_finite_discounted_orders``; ``gamma`` in ``(0, 1]``): the objective
+            steps only (``finite_discounted_orders``; ``gamma`` in ``(0, 1]``): the objective
             of a learner that observes the time to go and treats the horizon as terminal
             (``PPOConfig.observe_time``), over the items within reach of ``horizon``.
 
@@ -538,13 +289,13 @@ def optimal_plans(
             f"a layout has {sizes.max()} items of positive value within reach; the exact "
             f"programme takes 2^n n^2 steps and is limited to n <= {MAX_ITEMS}"
         )
-    if horizon_terminal and _finite_table_bytes(int(sizes.max(initial=0)), horizon) > (
-        _FINITE_TABLE_BUDGET
+    if horizon_terminal and finite_table_bytes(int(sizes.max(initial=0)), horizon) > (
+        FINITE_TABLE_BUDGET
     ):
         raise ValueError(
             f"a layout has {sizes.max()} items of positive value within reach of {horizon} "
             f"steps; the finite-horizon discounted programme holds (T+1) 2^n n values and is "
-            f"limited to {_FINITE_TABLE_BUDGET // 2**20} MiB"
+            f"limited to {FINITE_TABLE_BUDGET // 2**20} MiB"
         )
     returns = np.zeros(num_layouts)
     orders: list[list[int]] = [[] for _ in range(num_layouts)]
@@ -561,14 +312,14 @@ def optimal_plans(
             item_dist = reach[item_cells[:, :, None], item_cells[:, None, :]]  # (B, n, n)
             values = np.take_along_axis(flat_weights[index], item_cells, axis=1)
             if gamma is None:
-                best, best_orders = _held_karp(start_dist, item_dist, values, horizon)
+                best, best_orders = held_karp(start_dist, item_dist, values, horizon)
                 returns[index] = best
             elif horizon_terminal:
-                best_orders = _finite_discounted_orders(
+                best_orders = finite_discounted_orders(
                     start_dist, item_dist, values, gamma, horizon
                 )
             else:
-                best_orders = _discounted_orders(start_dist, item_dist, values, gamma)
+                best_orders = discounted_orders(start_dist, item_dist, values, gamma)
             for e, order in zip(index, best_orders, strict=True):
                 orders[e] = [int(cells[e][i]) for i in order]
 
