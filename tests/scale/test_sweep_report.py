@@ -82,13 +82,41 @@ def test_the_report_compares_each_arm_with_the_baseline_by_welch(tmp_path):
     b = np.array([np.mean(f) for f in ARMS["preference_input=planes"]])
     test = stats.ttest_ind(a, b, equal_var=False)
     low, high = test.confidence_interval(0.95)
-    line = next(ln for ln in text.splitlines() if ln.startswith("| `preference_input=film` | mean"))
+    film = "| `preference_input=film` | `preference_input=planes` | mean"
+    line = next(ln for ln in text.splitlines() if ln.startswith(film))
     assert f"{100 * (a.mean() - b.mean()):+.1f}" in line
     assert f"[{100 * low:+.1f}, {100 * high:+.1f}]" in line
     assert "| `preference_input=planes` | 3 |" in text  # the table's row of the baseline
     assert (out / "figures" / "fraction_by_preference.png").stat().st_size > 1000
     rows = read_csv(out / "arms.csv")
     assert [r["arm"] for r in rows] == list(ARMS) and rows[1]["seeds"] == 3
+
+
+def test_versus_compares_an_arm_with_its_own_baseline(tmp_path, capsys):
+    """``--versus ARM BASELINE``: an arm that changes one thing of another arm is compared
+    with that arm, the rest with ``--baseline``; each row names its baseline, Holm adjusts
+    over all the comparisons, and the report's command lists the pair."""
+    arms = {**ARMS, "preference_input=weighted": [(0.99, 0.99, 0.98)] * 2 + [(1.0, 0.99, 0.99)]}
+    _write_sweep(tmp_path / "s", arms)
+    out = tmp_path / "r"
+    args = ["sweep-report", str(tmp_path / "s"), "--out", str(out)]
+    args += ["--baseline", "preference_input=planes"]
+    args += ["--versus", "preference_input=weighted", "preference_input=film"]
+    assert main(args) == 0
+    capsys.readouterr()
+    text = (out / "report.md").read_text()
+    assert "## Each arm against its baseline" in text
+    film_vs = "| `preference_input=film` | `preference_input=planes` | mean |"
+    weighted_vs = "| `preference_input=weighted` | `preference_input=film` | mean |"
+    assert film_vs in text and weighted_vs in text
+    line = next(ln for ln in text.splitlines() if ln.startswith(weighted_vs))
+    a = np.array([np.mean(f) for f in arms["preference_input=weighted"]])
+    b = np.array([np.mean(f) for f in ARMS["preference_input=film"]])
+    assert f"{100 * (a.mean() - b.mean()):+.1f}" in line  # against film, not planes
+    assert "--versus preference_input=weighted preference_input=film" in text
+    bad = [*args[:3], str(tmp_path / "r2"), "--versus", "preference_input=film", "nope"]
+    assert main(bad) != 0
+    assert "baseline 'nope' is not an arm" in capsys.readouterr().err
 
 
 def test_the_written_command_reads_back_as_the_sweep(tmp_path):

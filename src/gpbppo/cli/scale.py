@@ -144,6 +144,8 @@ def _report_command(args: argparse.Namespace) -> str:
     parts = ["gpbppo", "sweep-report", *args.dirs, "--out", args.out]
     if args.baseline:
         parts += ["--baseline", args.baseline]
+    for arm, against in args.versus or []:
+        parts += ["--versus", arm, against]
     parts += ["--title", args.title]
     command = shlex.join(parts)
     return command + (f"  # and {len(args.note)} --note (the opening lines)" if args.note else "")
@@ -159,6 +161,7 @@ def cmd_sweep_report(args: argparse.Namespace) -> int:
         baseline=args.baseline,
         notes=args.note,
         command=_report_command(args),
+        versus=dict(args.versus or []),
     )
     print(f"report: {path}")
     return 0
@@ -222,7 +225,8 @@ def add_parser(sub) -> None:
         "and sweep.csv of one or more sweeps: per arm (a grid point), over its seeds, the "
         "mean and 95% t interval of the paired fraction of the optimum (on average, at the "
         "worst preference, at each one) and the items of objectives a preference gives no "
-        "weight; each arm against a baseline (Welch's t-test, Holm-adjusted); the commands.",
+        "weight; each arm against a baseline, its own with --versus (Welch's t-test, "
+        "Holm-adjusted); the commands.",
         formatter_class=HelpFormatter,
     )
     r.add_argument("dirs", nargs="+", metavar="DIR", help="sweep directories (--out of sweep)")
@@ -234,6 +238,14 @@ def add_parser(sub) -> None:
         metavar="ARM",
         help="the arm the others are compared with (default: the first); with several "
         "sweeps an arm is FOLDER/POINT",
+    )
+    r.add_argument(
+        "--versus",
+        nargs=2,
+        action="append",
+        metavar=("ARM", "BASELINE"),
+        help="compare ARM with BASELINE instead of --baseline (an arm that changes one thing "
+        "of another arm; repeatable)",
     )
     r.add_argument("--note", action="append", help="a line under the title (repeatable)")
     r.set_defaults(func=cmd_sweep_report)

@@ -96,23 +96,32 @@ def summarize(arm: dict) -> dict:
     return out
 
 
-def compare(arms: list[dict], baseline: str) -> list[dict]:
-    """Every other arm minus ``baseline``: Welch's t-test on the seeds' ``mean_fraction`` and
+def compare(arms: list[dict], baseline: str, versus: dict[str, str] | None = None) -> list[dict]:
+    """Every other arm minus its baseline: Welch's t-test on the seeds' ``mean_fraction`` and
     ``min_fraction``, the difference with its 95% interval, raw and Holm-adjusted p-values
-    (adjusted over the arms, for each column)."""
+    (adjusted over the comparisons, for each column). An arm's baseline is ``baseline``, or
+    ``versus[arm]`` where given: an arm that changes one thing of another arm is compared with
+    that one (each row names its ``baseline``)."""
     by_name = {a["arm"]: a for a in arms}
-    if baseline not in by_name:
-        raise ValueError(f"baseline {baseline!r} is not an arm ({', '.join(by_name)})")
-    base = by_name[baseline]["rows"]
+    versus = dict(versus or {})
+    for name in (baseline, *versus, *versus.values()):
+        if name not in by_name:
+            raise ValueError(f"baseline {name!r} is not an arm ({', '.join(by_name)})")
     rows = []
     for column in ("mean_fraction", "min_fraction"):
         group = []
         for arm in arms:
-            if arm["arm"] == baseline:
+            against = versus.get(arm["arm"], baseline)
+            if arm["arm"] == against:
                 continue
             a = np.array([r[column] for r in arm["rows"]], float)
-            b = np.array([r[column] for r in base], float)
-            row = {"arm": arm["arm"], "column": column, "difference": float(a.mean() - b.mean())}
+            b = np.array([r[column] for r in by_name[against]["rows"]], float)
+            row = {
+                "arm": arm["arm"],
+                "baseline": against,
+                "column": column,
+                "difference": float(a.mean() - b.mean()),
+            }
             if a.size > 1 and b.size > 1 and (a.std() > 0 or b.std() > 0):
                 test = stats.ttest_ind(a, b, equal_var=False)
                 low, high = test.confidence_interval(CONFIDENCE)
@@ -199,10 +208,12 @@ def write_sweep_report(
     baseline: str | None = None,
     notes: list[str] | None = None,
     command: str | None = None,
+    versus: dict[str, str] | None = None,
 ) -> Path:
     """Write ``out/report.md``, ``out/arms.csv`` and ``out/figures/fraction_by_preference.png``
     from finished sweeps; returns the report's path. ``baseline``: the arm the others are
-    compared with (default: the first arm). ``command``: the command that made this report,
+    compared with (default: the first arm); ``versus``: ``{arm: its baseline}`` for arms
+    compared with another (``compare``). ``command``: the command that made this report,
     listed after the sweeps' own so that a reader can remake it from their files."""
     from gpbppo import plots
 
@@ -211,7 +222,7 @@ def write_sweep_report(
     if len({tuple(s["labels"]) for s in summaries}) != 1:
         raise ValueError("the sweeps were evaluated at different preferences")
     baseline = baseline or summaries[0]["arm"]
-    comparisons = compare(arms, baseline)
+    comparisons = compare(arms, baseline, versus)
     out = Path(out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     arms_csv = write_csv(
@@ -236,13 +247,13 @@ def write_sweep_report(
         "",
         f"![fraction of the optimum by preference]({figure.relative_to(out).as_posix()})",
         "",
-        f"## Against `{baseline}`",
+        f"## Against `{baseline}`" if not versus else "## Each arm against its baseline",
         "",
         f"Welch's t-test over seeds; difference in points of the optimum, {CONFIDENCE:.0%} "
-        "interval, p-value adjusted by Holm over the arms.",
+        "interval, p-value adjusted by Holm over the comparisons.",
         "",
-        "| arm | measure | difference | interval | p (Holm) |",
-        "|---|---|---|---|---|",
+        "| arm | against | measure | difference | interval | p (Holm) |",
+        "|---|---|---|---|---|---|",
     ]
     for c in comparisons:
         interval = (
@@ -251,7 +262,8 @@ def write_sweep_report(
         p = "–" if c.get("p_holm") is None else f"{c['p_holm']:.3g}"
         measure = "mean" if c["column"] == "mean_fraction" else "worst preference"
         lines.append(
-            f"| `{c['arm']}` | {measure} | {100 * c['difference']:+.1f} | {interval} | {p} |"
+            f"| `{c['arm']}` | `{c['baseline']}` | {measure} | {100 * c['difference']:+.1f} | "
+            f"{interval} | {p} |"
         )
     lines += ["", "## Commands", ""]
     for summary in sweeps:
