@@ -94,6 +94,7 @@ def test_evaluate_table_defaults_to_selected_preferences(trained):
     assert "[0.53,0.47]" in result.stdout and len(lines) == 12  # title, header, 10 rows
     assert "the exact optimum of these same episodes" in lines[0]
     assert "optimum" in lines[1] and "% optimum" in lines[1] and "ceiling" not in lines[1]
+    assert "optimal eps" in lines[1]
 
 
 def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
@@ -106,6 +107,7 @@ def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
         assert row["fraction_of_optimum"] == pytest.approx(row["return_mean"] / row["optimum_mean"])
         assert row["fraction_of_optimum_se"] >= 0
         assert row["items_mean"] == pytest.approx(row["objective_means"])
+        assert 0 <= row["optimal_share"] <= 1
         assert len(row["optimum_items_mean"]) == 2
     # `gpbppo optimum` at the same preferences, episodes and seed: the same layouts
     assert main(["optimum", "--env", "gather-2obj", *prefs, "--seed", "3", "--json"]) == 0

@@ -10,7 +10,7 @@ import pytest
 from conftest import reading_policy
 
 from gpbppo.envs.kinds import EnvKind
-from gpbppo.evaluation.optimum import evaluation_reset_keys, optimum_of_episodes
+from gpbppo.evaluation.optimum import OptimalPlans, evaluation_reset_keys, optimum_of_episodes
 from gpbppo.evaluation.paired import evaluation_optimum, paired_fraction, paired_summary
 from gpbppo.evaluation.rollout import EpisodeResults, evaluate
 
@@ -85,9 +85,22 @@ def test_evaluation_optimum_is_that_of_the_episodes_played(policy, first_index, 
         assert row["fraction_of_optimum_se"] > 0
         np.testing.assert_allclose(row["items_mean"], results.objective_rewards[p].mean(0))
         np.testing.assert_allclose(row["optimum_items_mean"], plans.objective_counts[p].mean(0))
+        reached = results.returns[p] >= plans.returns[p] - 1e-4
+        assert row["optimal_share"] == pytest.approx(reached.mean())
     # other layouts (another first_index) give another optimum: the pairing is by episode
     other = evaluation_optimum(policy, results, key, first_index=first_index + 2, horizon=horizon)
     assert not np.array_equal(other.returns, plans.returns)
+
+
+def test_optimal_share_counts_the_episodes_that_reach_their_own_optimum():
+    """``optimal_share``: the episodes whose return is their optimum (up to float32 sums), not
+    those above the mean optimum; a shortfall of one item's value is not optimal."""
+    returns = np.array([[1.0, 0.7 + 0.2 + 0.1, 0.5, 2.0], [0.3, 0.3, 0.3, 0.3]], np.float32)
+    results = EpisodeResults(np.eye(2), returns, np.zeros((2, 4, 2)))
+    optimum = np.array([[1.0, 1.0, 0.8, 2.3], [0.3, 0.6, 0.3, 0.3]])
+    plans = OptimalPlans(optimum, np.zeros((2, 4, 2), np.int32), np.zeros((2, 4, 1)), np.ones(2))
+    rows = paired_summary(results, plans)
+    assert [row["optimal_share"] for row in rows] == [0.5, 0.75]
 
 
 def test_no_optimum_off_the_gathering_grids():

@@ -84,9 +84,9 @@ def _percent(fraction, se=None) -> str:
 
 def print_table(rows: list[dict]) -> None:
     """``evaluation_rows`` as a table: one line per preference (the return's mean ± std, the
-    mean optimum of the same episodes, the paired % of it ± its standard error, the mean
-    items collected per objective and the thesis' GPB PPO figure); with the thesis'
-    objective's optimum in the rows (``discounted``), its % of the optimum and the policy's
+    mean optimum of the same episodes, the paired % of it ± its standard error, the % of
+    episodes played optimally, the mean items collected per objective and the thesis' GPB PPO
+    figure); with the training objective's optimum in the rows (``discounted``), its % of the optimum and the policy's
     paired % of it as well."""
     from gpbppo.preferences import format_preference
 
@@ -94,7 +94,7 @@ def print_table(rows: list[dict]) -> None:
     extra = f" {'cap %':>6} {'% of cap':>11}" if discounted else ""
     print(
         f"{'preference':<16} {'return':>13} {'optimum':>8} {'% optimum':>12}{extra} "
-        f"{'items per objective':>20} {'thesis':>7}"
+        f"{'optimal eps':>11} {'items per objective':>20} {'thesis':>7}"
     )
     for row in rows:
         items = " ".join(f"{m:.2f}" for m in row["objective_means"])
@@ -108,9 +108,10 @@ def print_table(rows: list[dict]) -> None:
             frac += f" {cap:>6} {own:>11}"
         thesis = f"{row['thesis_gpb']:.2f}" if row["thesis_gpb"] else "-"
         ret = f"{row['return_mean']:.2f} ± {row['return_std']:.2f}"
+        share = _percent(row.get("optimal_share"))
         print(
             f"{format_preference(row['preference']):<16} {ret:>13} {optimum:>8} {frac:>12} "
-            f"{items:>20} {thesis:>7}"
+            f"{share:>11} {items:>20} {thesis:>7}"
         )
     if discounted:
         gamma = rows[0]["discounted_gamma"]

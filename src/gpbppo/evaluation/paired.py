@@ -106,6 +106,11 @@ def evaluation_optimum(
     )
 
 
+# a return within this of its episode's optimum counts as reaching it: the policy's return
+# sums float32 rewards over a few dozen steps (off by ~1e-6), the optimum is float64
+OPTIMAL_TOLERANCE = 1e-4
+
+
 def _number(value) -> float | None:
     """A finite float, or None (JSON has no NaN)."""
     value = float(value)
@@ -119,8 +124,10 @@ def paired_summary(
 
     Each row: ``preference`` (as in ``EpisodeResults.summary``), ``optimum_mean``, ``optimum_std`` (over the episodes), ``fraction_of_optimum``
     and ``fraction_of_optimum_se`` (``paired_fraction``; None where undefined), ``items_mean``
-    ``(K,)`` the mean items of each objective the policy collected (its mean reward vector) and
-    ``optimum_items_mean`` ``(K,)`` those of the optimal plans.
+    ``(K,)`` the mean items of each objective the policy collected (its mean reward vector),
+    ``optimum_items_mean`` ``(K,)`` those of the optimal plans, and ``optimal_share``: the share
+    of episodes whose return reached their own optimum (within ``OPTIMAL_TOLERANCE``), which
+    tells a policy that is a little short everywhere from one that fails a few episodes badly.
 
     With ``discounted`` (the plans of the thesis' objective on the same episodes,
     ``evaluation_optimum(..., gamma=)``), also ``discounted_optimum_mean`` (what they return),
@@ -133,6 +140,7 @@ def paired_summary(
             f"optimum of {optimum.returns.shape} episodes for results of {results.returns.shape}"
         )
     paired = paired_fraction(results.returns, optimum.returns)
+    reached = results.returns >= optimum.returns - OPTIMAL_TOLERANCE  # (P, E)
     if discounted is not None:
         if discounted.returns.shape != results.returns.shape:
             raise ValueError(
@@ -152,6 +160,7 @@ def paired_summary(
                 "fraction_of_optimum_se": _number(paired.std_error[p]),
                 "items_mean": [float(v) for v in results.objective_rewards[p].mean(0)],
                 "optimum_items_mean": [float(v) for v in optimum.objective_counts[p].mean(0)],
+                "optimal_share": float(reached[p].mean()),
             }
         )
         if discounted is not None:
