@@ -106,7 +106,7 @@ def discounted_orders(
     start_dist: np.ndarray, item_dist: np.ndarray, values: np.ndarray, gamma: float
 ) -> list[list[int]]:
     """The order (item indices) of largest infinite-horizon discounted value, per layout of a
-    batch: the thesis' objective (module docstring, "The thesis' objective").
+    batch: the thesis' objective (``optimum``'s module docstring, "The thesis' objective").
 
     Args:
         start_dist: ``(B, n)`` steps from the start to each item (all reachable).
