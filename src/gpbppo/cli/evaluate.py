@@ -86,8 +86,8 @@ def print_table(rows: list[dict]) -> None:
     """``evaluation_rows`` as a table: one line per preference (the return's mean ± std, the
     mean optimum of the same episodes, the paired % of it ± its standard error, the % of
     episodes played optimally, the mean items collected per objective and the thesis' GPB PPO
-    figure); with the training objective's optimum in the rows (``discounted``), its % of the optimum and the policy's
-    paired % of it as well."""
+    figure); with the training objective's optimum in the rows (``discounted``), its % of
+    the optimum and the policy's paired % of it as well."""
     from gpbppo.preferences import format_preference
 
     discounted = bool(rows) and "discounted_optimum_mean" in rows[0]
@@ -506,7 +506,8 @@ def add_parsers(sub) -> None:
         "(docs/spec.md §5.4; the return discounted at the run's gamma: over an infinite horizon "
         "for a run that does not observe time, the thesis', within the horizon for one that "
         "does), its %% of the optimum and the policy's %% of it (gather-3obj: 0.4-2 s per "
-        "episode; within the horizon, a gather-3obj layout may hold at most 16 items of positive value)",
+        "episode; within the horizon, a gather-3obj layout may hold at most 16 items of "
+        "positive value)",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
