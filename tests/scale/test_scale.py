@@ -227,7 +227,9 @@ def test_sweep_cli_local(tmp_path, capsys):
     report = (tmp_path / "report" / "report.md").read_text()
     film = next(ln for ln in report.splitlines() if ln.startswith("| `ent_coef=0.02` | 1 |"))
     assert f"{100 * float(rows[1]['fraction@[1,0]']):.1f}" in film
-    assert "| `ent_coef=0.02` | mean | " in report and "--grid ent_coef=0,0.02" in report
+    # the comparison names the arm and the baseline it is measured against
+    assert "| `ent_coef=0.02` | `ent_coef=0` | mean | " in report
+    assert "--grid ent_coef=0,0.02" in report
     # ... and names the command that made it, so it can be remade from the sweep's files
     assert f"gpbppo sweep-report {tmp_path} --out {tmp_path / 'report'} --title Ablation" in report
     # the fraction of a run is its evaluation against the optimum of the same episodes
