@@ -41,25 +41,28 @@ PRESETS: dict[str, Preset] = {
     THESIS: Preset(THESIS, {}, "Table A.1 and the thesis' architecture, unchanged"),
     ALIGNED: Preset(
         ALIGNED,
-        # docs/results/ablation (gather-2obj, 1e6 steps, 3 seeds each): with time observed and
-        # lr 1e-3, the item-value plane reached 90.2 +- 0.4% of the paired optimum against the
-        # thesis' planes' 86.5 +- 6.6%, and the grid seen from the agent on top of it 95.7 +-
-        # 0.7% (worst preference 94.8 +- 0.5% against 89.0 +- 0.2%; 95% t intervals over
-        # seeds); the time-to-go plane
+        # docs/results/ablation (gather-2obj, 1e6 steps, 3 seeds each, 95% t intervals over
+        # seeds): with time observed and lr 1e-3, the item-value plane reached 90.2 +- 0.4% of
+        # the paired optimum against the thesis' planes' 86.5 +- 6.6%; the grid seen from the
+        # agent on top of it 95.7 +- 0.7% (worst preference 94.8 +- 0.5% against 89.0 +-
+        # 0.2%); masking the actions that leave the agent in place on top of that 96.3 +- 0.1%
+        # (worst preference 95.6 +- 0.3%, +0.8 points, Holm p 0.04). The time-to-go plane
         # removes the greedy policy's endless loops (without time a deterministic no-op is
         # absorbing) and lifts the return at 1e6 steps; lr 1e-3 is the rate every arm of that
         # study trained with. The egocentric view costs about a third of the training speed
-        # (a (2H - 1, 2W - 1) grid through the trunk)
+        # (a (2H - 1, 2W - 1) grid through the trunk); the mask costs nothing measurable
         {
             "observe_time": True,
             "preference_input": "weighted",
             "egocentric": True,
+            "mask_no_ops": True,
             "learning_rate": 1e-3,
         },
         "the project's, for the gathering grids: the thesis' with the time-to-go plane and "
         "the horizon terminal (observe_time), a plane of each cell's item value w . items "
-        "(preference_input weighted), the grid seen from the agent (egocentric) and lr 1e-3, "
-        "the best measured arms of docs/results/ablation",
+        "(preference_input weighted), the grid seen from the agent (egocentric), the actions "
+        "that leave the agent in place masked (mask_no_ops) and lr 1e-3, the best measured "
+        "arms of docs/results/ablation",
     ),
     "mujoco": Preset(
         "mujoco",

@@ -87,6 +87,7 @@ def test_the_aligned_preset_is_the_thesis_with_the_ablations_best_arms():
         "observe_time": True,
         "preference_input": "weighted",
         "egocentric": True,
+        "mask_no_ops": True,
         "learning_rate": 1e-3,
     }
     assert config.validate(2).preset == ALIGNED
@@ -124,7 +125,8 @@ def test_train_without_a_preset_records_the_aligned_one(tmp_path, capsys):
         config["observe_time"],
         config["preference_input"],
         config["egocentric"],
-    ) == (ALIGNED, True, "weighted", True)
+        config["mask_no_ops"],
+    ) == (ALIGNED, True, "weighted", True, True)
     # a flag given still wins over the preset's value
     out = tmp_path / "thesis-lr"
     assert main(["train", "--lr", "3e-4", "--out", str(out), *tiny]) == 0
