@@ -276,7 +276,40 @@ def read_latest_checkpoint(
     )
 
 
-def prune_checkpoints(run_dir: Path, keep: int) -> None:
-    """Delete all but the ``keep`` newest checkpoints."""
-    for old in list_checkpoints(run_dir)[:-keep]:
-        old.unlink(missing_ok=True)
+def checkpoint_step(path: Path) -> int:
+    """The environment step a checkpoint file was written at, from its name
+    (``checkpoint_name``); ``CheckpointError`` for a name of another form."""
+    stem = Path(path).stem
+    digits = stem.removeprefix("step_")
+    if digits == stem or not digits.isdigit():
+        raise CheckpointError(f"{path} is not named like a checkpoint (step_<step>.npz)")
+    return int(digits)
+
+
+def milestone_checkpoints(files: list[Path], every: int) -> list[Path]:
+    """The checkpoints of ``files`` (oldest first) that are the oldest at or past a multiple of
+    ``every`` steps (0, ``every``, ``2 every``, ...): the points of a learning curve.
+
+    A file is one iff a multiple lies in ``(previous file's step, its step]``. The choice is
+    stable under pruning: deleting a file that is not one never moves a multiple into another
+    file's interval (the deleted file's interval held none), so what was kept stays kept."""
+    if every < 1:
+        return []
+    kept, previous = [], -1
+    for file in files:
+        step = checkpoint_step(file)
+        if step // every > previous // every:
+            kept.append(file)
+        previous = step
+    return kept
+
+
+def prune_checkpoints(run_dir: Path, keep: int, keep_every: int = 0) -> None:
+    """Delete all but the ``keep`` newest checkpoints and, with ``keep_every`` > 0, the
+    milestones (``milestone_checkpoints``): one checkpoint per ``keep_every`` steps, for a
+    learning curve (``gpbppo eval curve``)."""
+    found = list_checkpoints(run_dir)
+    kept = set(found[-keep:]) | set(milestone_checkpoints(found, keep_every))
+    for old in found:
+        if old not in kept:
+            old.unlink(missing_ok=True)

@@ -204,3 +204,34 @@ def plot_arms(arms_csv: Path, out: Path) -> Path:
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize="small")
     return _save(fig, Path(out))
+
+
+def plot_curve(curve_csv: Path, out: Path) -> Path:
+    """A learning curve (``experiments.curve``'s ``curve.csv``): the paired % of the optimum
+    against the training steps, one line per preference with its ±1.96 standard-error band,
+    and the mean over the preferences in black."""
+    rows = read_csv(curve_csv)
+    series: dict[str, list[tuple]] = defaultdict(list)
+    for row in rows:
+        if row.get("fraction_of_optimum") in (None, ""):
+            continue  # no optimum defined at that preference (every item out of reach)
+        se = row.get("fraction_of_optimum_se")
+        se = 0.0 if se in (None, "") else float(se)
+        label = format_preference(vector(row, "preference"))
+        series[label].append((row["step"], 100 * float(row["fraction_of_optimum"]), 100 * se))
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    by_step: dict[float, list[float]] = defaultdict(list)
+    for label, points in series.items():
+        steps, fraction, se = (np.array(v) for v in zip(*sorted(points), strict=True))
+        ax.plot(steps, fraction, lw=1, label=label)
+        ax.fill_between(steps, fraction - 1.96 * se, fraction + 1.96 * se, alpha=0.15)
+        for s, f in zip(steps, fraction, strict=True):
+            by_step[float(s)].append(float(f))
+    if by_step:
+        steps = sorted(by_step)
+        ax.plot(steps, [np.mean(by_step[s]) for s in steps], "k-o", lw=2, ms=3, label="mean")
+    ax.set_xlabel("training steps")
+    ax.set_ylabel("% of the exact optimum (paired)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="x-small", ncol=2)
+    return _save(fig, Path(out) / "curve.png")

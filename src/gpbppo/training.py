@@ -101,12 +101,19 @@ def run_meta(config: PPOConfig, seed: int, update: int) -> dict:
 
 
 def save_run_checkpoint(
-    run_dir: Path, config: PPOConfig, seed: int, runner: RunnerState, keep: int
+    run_dir: Path,
+    config: PPOConfig,
+    seed: int,
+    runner: RunnerState,
+    keep: int,
+    keep_every: int = 0,
 ) -> Path:
+    """Write ``runner``'s checkpoint, then keep the ``keep`` newest and, with ``keep_every``,
+    one per ``keep_every`` steps (``checkpoint.prune_checkpoints``)."""
     update = int(runner.update)
     path = Path(run_dir) / "checkpoints" / checkpoint_name(update * config.batch_size)
     save_checkpoint(path, runner, run_meta(config, seed, update))
-    prune_checkpoints(run_dir, keep)
+    prune_checkpoints(run_dir, keep, keep_every)
     return path
 
 
@@ -203,8 +210,23 @@ def claim_run_dir(run_dir: str | Path, config: PPOConfig, seed: int, force: bool
         shutil.rmtree(run_dir / name, ignore_errors=True)
 
 
-def _write_run_file(run_dir: Path, config: PPOConfig, seed: int, update: int) -> None:
-    atomic_write_text(run_dir / RUN_FILE, json.dumps(run_meta(config, seed, update), indent=2))
+def _write_run_file(
+    run_dir: Path, config: PPOConfig, seed: int, update: int, keep_every: int = 0
+) -> None:
+    """``run.json``: ``run_meta`` and, when the run keeps milestone checkpoints, ``keep_every``
+    (what a resumed run keeps doing unless told otherwise)."""
+    meta = run_meta(config, seed, update)
+    if keep_every:
+        meta["keep_every"] = keep_every
+    atomic_write_text(run_dir / RUN_FILE, json.dumps(meta, indent=2))
+
+
+def _recorded_keep_every(run_dir: Path) -> int:
+    """The ``keep_every`` a run's ``run.json`` records (0 where none: it kept no milestones)."""
+    value = (_read_run_file(run_dir) or {}).get("keep_every", 0)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise RunDirError(f"{run_dir / RUN_FILE}: keep_every must be an integer >= 0")
+    return value
 
 
 def _header_seed(file: Path, meta: dict) -> int:
@@ -303,6 +325,7 @@ def train(
     eval_every: int = 0,
     evaluate: Evaluation | None = None,
     force: bool = False,
+    keep_every: int | None = None,
 ) -> Policy:
     """Train one run of GPB PPO (or standard PPO if ``config.preference`` is set).
 
@@ -316,7 +339,10 @@ def train(
     end, ``evaluate`` (an ``Evaluation``, e.g. ``evaluation.mo.training_evaluation(32, 5)``: the
     ``eval/hypervolume`` and ``eval/eum`` at equally spaced preferences) adds its metrics to
     that update's row. The environment is built once, by the trainer, and the config validated
-    against it. Returns the trained ``Policy``.
+    against it. ``keep_every`` (steps; 0: none): besides the ``keep`` newest checkpoints, keep
+    the first at or past every multiple of it, step 0 included, the points of a learning curve
+    (``experiments.curve``); recorded in ``run.json``, so None on ``resume`` keeps the run's
+    own (0 for a new run). Returns the trained ``Policy``.
     """
     compilation_cache.enable()  # before the first compile (GPBPPO_COMPILATION_CACHE=0: off)
     if eval_every < 0 or (eval_every and evaluate is None):
@@ -330,6 +356,10 @@ def train(
         raise ValueError("a new run needs a config")
     if resume and not run_dir.exists():
         raise CheckpointError(f"no run directory or checkpoint at {run_dir}")
+    if keep_every is not None and (isinstance(keep_every, bool) or keep_every < 0):
+        raise ValueError(f"keep_every must be a number of steps >= 0, got {keep_every}")
+    if keep_every and run_dir is None:
+        raise ValueError("keep_every keeps checkpoints: it needs the run directory (out)")
     lock = run_lock(run_dir) if run_dir is not None else contextlib.nullcontext()
     with lock:
         if run_dir is not None:
@@ -337,6 +367,8 @@ def train(
                 clean_stale_temporaries(folder)  # a killed writer's; we are the only writer
         if resume:
             config = load_run_config(run_dir)
+            if keep_every is None:
+                keep_every = _recorded_keep_every(run_dir)
         elif run_dir is not None:
             claim_run_dir(run_dir, config, seed, force)
         return _train(
@@ -346,6 +378,7 @@ def train(
             chunk_updates,
             checkpoint_every,
             keep,
+            keep_every or 0,
             progress,
             resume,
             trackers,
@@ -361,6 +394,7 @@ def _train(
     chunk_updates: int,
     checkpoint_every: int,
     keep: int,
+    keep_every: int,
     progress: bool,
     resume: bool,
     trackers: list | None,
@@ -375,9 +409,10 @@ def _train(
     else:
         runner = ppo.init(jax.random.PRNGKey(seed))
         if run_dir is not None:
-            _write_run_file(run_dir, config, seed, 0)
+            _write_run_file(run_dir, config, seed, 0, keep_every)
             atomic_write_bytes(run_dir / METRICS_FILE, b"")
-            save_run_checkpoint(run_dir, config, seed, runner, keep)  # resumable from the start
+            # resumable from the start, and a learning curve's first point
+            save_run_checkpoint(run_dir, config, seed, runner, keep, keep_every)
     total = config.num_updates
     # evaluations fall on chunk ends: chunks no longer than the evaluation period
     chunk = chunk_length(total, min(chunk_updates, eval_every or chunk_updates))
@@ -420,9 +455,9 @@ def _train(
                     with open(run_dir / METRICS_FILE, "a") as handle:
                         handle.writelines(json.dumps(row) + "\n" for row in rows)
                     if chunks % checkpoint_every == 0 or done_updates == total:
-                        save_run_checkpoint(run_dir, config, seed, runner, keep)
+                        save_run_checkpoint(run_dir, config, seed, runner, keep, keep_every)
                         # run.json's step follows the newest checkpoint
-                        _write_run_file(run_dir, config, seed, done_updates)
+                        _write_run_file(run_dir, config, seed, done_updates, keep_every)
                 bar.update(n * config.batch_size)
                 bar.set_postfix(
                     ret=f"{np.mean(recent):.2f}", sps=f"{rows[-1]['charts/SPS']:.0f}", refresh=False

@@ -203,6 +203,16 @@ CASES: list[tuple[str, str, str]] = [
     ),
     ("train --lr inf", "train --lr inf --out {tmp}/x", "--lr: expected a finite number > 0"),
     (
+        "train --keep-every -1",
+        "train --keep-every -1 --out {tmp}/x",
+        "--keep-every: expected a number of steps >= 0",
+    ),
+    (
+        "eval curve --preference 2,0",
+        "eval curve {run2} --preference 2,0 --out {tmp}/e",
+        "preference [2.0, 0.0] sums to 2; weights must sum to 1",
+    ),
+    (
         "evaluate --episodes inf",
         "evaluate {run2} --episodes inf",
         "--episodes: expected a number of episodes",

@@ -52,6 +52,7 @@ def test_the_paths_are_every_command_and_protocol():
         "granularity",
         "time-shift",
         "region-shift",
+        "curve",
         "infer",
     }
 

@@ -1,5 +1,6 @@
-"""``gpbppo eval PROTOCOL``: the thesis' five protocols (docs/spec.md §4) and preference inference,
-as a table: each protocol's help, default episodes, own arguments and runner.
+"""``gpbppo eval PROTOCOL``: the thesis' five protocols (docs/spec.md §4), preference inference
+and a run's learning curve, as a table: each protocol's help, default episodes, own arguments
+and runner.
 
 A runner takes the parsed arguments, a loader of gathering policies and the results directory,
 runs the protocol of ``gpbppo.experiments`` and prints its summary; the results files are the
@@ -70,6 +71,17 @@ LOOKAHEAD = Argument(
     },
 )
 ROLLOUTS = Argument(("--rollouts",), {"type": integer(1, 100), "default": 5, "help": "rollouts M"})
+RUN_DIR = Argument(("run",), {"help": "run directory (its checkpoints: train --keep-every)"})
+CURVE_PREFERENCE = Argument(
+    ("--preference",),
+    {
+        "action": "append",
+        "default": None,
+        "metavar": "W1,W2,...",
+        "help": "preference such as 0.7,0.3 (repeatable; default: the selected preferences)",
+    },
+)
+GREEDY = Argument(("--greedy",), {"action": "store_true", "help": "take the most likely action"})
 COUNTS = Argument(
     ("--counts",),
     {
@@ -201,6 +213,29 @@ def run_infer(args: argparse.Namespace, load: Callable, out: Path) -> None:
         )
 
 
+def run_curve(args: argparse.Namespace, load: Callable, out: Path) -> None:
+    from gpbppo.experiments.curve import curve_summary, learning_curve
+    from gpbppo.preferences import format_preference, parse_preference
+
+    first = load(args.run)  # one line for a run that is not a gathering grid's
+    prefs = None
+    if args.preference:
+        prefs = [parse_preference(p, first.num_objectives) for p in args.preference]
+    rows = learning_curve(
+        args.run, out, prefs, args.episodes, args.seed, args.greedy, progress=True
+    )
+    print("paired % of the exact optimum of the same episodes at each checkpoint")
+    for point in curve_summary(rows):
+        mean, worst = point["mean_fraction"], point["worst_fraction"]
+        if mean is None:
+            print(f"step {point['step']:>12,}: no optimum defined")
+            continue
+        print(
+            f"step {point['step']:>12,}: mean {100 * mean:.1f}%, worst {100 * worst:.1f}% "
+            f"at {format_preference(point['worst_preference'])}"
+        )
+
+
 PROTOCOLS: dict[str, Protocol] = {
     "front": Protocol(
         "Pareto front over the 0.01 grid + hypervolume, EU, sparsity", 100, (RUN,), run_front
@@ -219,6 +254,12 @@ PROTOCOLS: dict[str, Protocol] = {
         200,
         (RUN, LOOKAHEAD, ROLLOUTS),
         run_region_shift,
+    ),
+    "curve": Protocol(
+        "learning curve: the paired fraction of the optimum at each checkpoint a run kept",
+        1000,
+        (RUN_DIR, CURVE_PREFERENCE, GREEDY),
+        run_curve,
     ),
     "infer": Protocol(
         "preference inference error against the number of demonstrations",
@@ -245,9 +286,11 @@ def add_parser(sub) -> None:
     """Add ``eval`` and one subcommand per entry of ``PROTOCOLS``."""
     ev = sub.add_parser(
         "eval",
-        help="run one evaluation protocol (the thesis' five of docs/spec.md §4, or preference inference)",
-        description="Run one of the five evaluation protocols of the thesis, or the preference-"
-        "inference study; results files (CSV + JSON) go to --out.",
+        help="run one evaluation protocol (the thesis' five of docs/spec.md §4, preference "
+        "inference, or a run's learning curve)",
+        description="Run one of the five evaluation protocols of the thesis, the preference-"
+        "inference study, or a run's learning curve in the paired fraction of the optimum; "
+        "results files (CSV + JSON) go to --out.",
     )
     protocols = ev.add_subparsers(dest="protocol", required=True, metavar="PROTOCOL")
     for name, spec in PROTOCOLS.items():

@@ -63,6 +63,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 resume=True,
                 **_eval_options(args),
                 trackers=trackers,
+                keep_every=args.keep_every,  # None: the run's own (its run.json)
             )
         print(f"done; checkpoint in {run / 'checkpoints'}")
         return 0
@@ -99,6 +100,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 progress=not args.quiet,
                 trackers=trackers,
                 **_eval_options(args),
+                keep_every=args.keep_every or 0,
             )
     print(f"done in {time.perf_counter() - start:.0f}s; checkpoint in {out / 'checkpoints'}")
     return 0
@@ -307,5 +309,14 @@ def add_parsers(sub) -> None:
         help="equally spaced weights per evaluation",
     )
     t.add_argument("--eval-episodes", type=episodes(), default=5, help="episodes per weight")
+    t.add_argument(
+        "--keep-every",
+        type=integer(0, 10**12, "a number of steps >= 0"),
+        default=None,
+        metavar="STEPS",
+        help="besides the newest checkpoints, keep one every this many steps (from step 0), "
+        "for a learning curve (`gpbppo eval curve`); recorded in run.json, so --resume keeps "
+        "doing it; 0: none (default)",
+    )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)

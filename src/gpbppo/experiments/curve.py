@@ -1,0 +1,137 @@
+"""A learning curve in the quality measure: the paired fraction of the exact optimum reached
+at each checkpoint a run kept (``gpbppo train --keep-every STEPS``), ``gpbppo eval curve``.
+
+The training return that ``metrics.jsonl`` logs mixes the layouts' luck with the policy's
+quality and is measured under the training preferences; this curve plays the same episodes
+(the same layouts, the same keys) with every checkpoint at chosen preferences and pairs each
+with the optimum of its layout (``evaluation.paired``). So two points of the curve differ by
+the policy only, and the optimum, which depends on the layouts alone, is computed once.
+
+Writes ``<out>/curve.csv`` (one row per checkpoint and preference: ``step``, then
+``evaluate``'s summary and ``paired_summary``'s columns), ``<out>/curve.json`` (the run, the
+checkpoints, the episodes and seed, and per step the mean and worst fraction over the
+preferences) and ``<out>/curve.png`` (``plots.plot_curve``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+from tqdm.auto import tqdm
+
+from gpbppo.checkpoint import CheckpointError, checkpoint_step, list_checkpoints
+from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
+from gpbppo.evaluation.rollout import evaluate
+from gpbppo.policy import Policy, load_policy
+from gpbppo.preferences import SELECTED_PREFERENCES
+from gpbppo.results_io import write_csv, write_json
+
+
+def learning_curve(
+    run_dir: str | Path,
+    out: str | Path,
+    preferences=None,
+    episodes: int = 1000,
+    seed: int = 0,
+    greedy: bool = False,
+    progress: bool = False,
+) -> list[dict]:
+    """Evaluate every checkpoint of ``run_dir`` (oldest first) on the same episodes.
+
+    Args:
+        run_dir: a run directory of a gathering grid (the optimum is defined there only).
+        out: the results directory.
+        preferences: ``(P, K)``; default the environment's selected preferences (the
+            thesis' 10 for two objectives, 15 for three).
+        episodes: episodes per preference and checkpoint (``evaluate``'s keys from ``seed``:
+            the same layouts at every checkpoint, those ``gpbppo evaluate --seed`` plays).
+        greedy: take the most likely action instead of sampling.
+        progress: a bar over the checkpoints.
+
+    Returns the rows of ``curve.csv``: per checkpoint and preference ``step``, ``checkpoint``,
+    ``evaluate``'s ``summary`` (``preference``, ``return_mean``, ...) and ``paired_summary``
+    (``optimum_mean``, ``fraction_of_optimum`` ± ``_se``, ``items_mean``, ...).
+    """
+    run_dir, out = Path(run_dir), Path(out)
+    if not run_dir.is_dir():
+        raise CheckpointError(
+            f"{run_dir} is not a run directory (a learning curve needs its checkpoints)"
+        )
+    files = list_checkpoints(run_dir)
+    if not files:
+        raise CheckpointError(f"{run_dir} holds no checkpoint (expected checkpoints/step_*.npz)")
+    key = jax.random.PRNGKey(seed)
+    prefs, optimum, env_id, rows = None, None, None, []
+    for file in tqdm(files, desc="curve", unit="checkpoint", disable=not progress):
+        policy = load_policy(file).require_gathering("a learning curve (gpbppo eval curve)")
+        if prefs is None:
+            env_id = policy.env_id
+            prefs = _preferences(policy, preferences)
+        elif policy.env_id != env_id:
+            raise CheckpointError(f"{file} is of {policy.env_id}, the run's first of {env_id}")
+        results = evaluate(policy, prefs, episodes, key, greedy=greedy)
+        if optimum is None:  # the layouts', the same for every checkpoint
+            optimum = evaluation_optimum(policy, results, key)
+        step = checkpoint_step(file)
+        for summary, paired in zip(
+            results.summary(), paired_summary(results, optimum), strict=True
+        ):
+            paired.pop("preference", None)
+            rows.append({"step": step, "checkpoint": file.name, **summary, **paired})
+    write_csv(out / "curve.csv", rows)
+    write_json(
+        out / "curve.json",
+        {
+            "protocol": "curve",
+            "run": str(run_dir),
+            "env_id": env_id,
+            "episodes": episodes,
+            "seed": seed,
+            "greedy": greedy,
+            "preferences": prefs.tolist(),
+            "checkpoints": [file.name for file in files],
+            "optimum": "the exact optimum of the episodes played, the same layouts at every "
+            "checkpoint (docs/spec.md §5.3); fraction_of_optimum: mean return / mean optimum "
+            "over them, standard error by the delta method",
+            "by_step": curve_summary(rows),
+        },
+    )
+    from gpbppo.plots import plot_curve
+
+    plot_curve(out / "curve.csv", out)
+    return rows
+
+
+def _preferences(policy: Policy, preferences) -> np.ndarray:
+    if preferences is None:
+        if policy.num_objectives not in SELECTED_PREFERENCES:
+            raise ValueError("give the preferences: the environment has no selected ones")
+        preferences = SELECTED_PREFERENCES[policy.num_objectives]
+    return np.atleast_2d(np.asarray(preferences, np.float32))
+
+
+def curve_summary(rows: list[dict]) -> list[dict]:
+    """Per step (ascending): ``mean_fraction`` and ``worst_fraction`` of the optimum over the
+    preferences, and ``worst_preference``; None where no fraction is defined."""
+    steps: dict[int, list[dict]] = {}
+    for row in rows:
+        steps.setdefault(int(row["step"]), []).append(row)
+    summary = []
+    for step in sorted(steps):
+        defined = [r for r in steps[step] if r.get("fraction_of_optimum") is not None]
+        fractions = [r["fraction_of_optimum"] for r in defined]
+        worst = defined[int(np.argmin(fractions))] if defined else None
+        summary.append(
+            {
+                "step": step,
+                "mean_fraction": float(np.mean(fractions)) if fractions else None,
+                "worst_fraction": None if worst is None else worst["fraction_of_optimum"],
+                "worst_preference": None if worst is None else worst["preference"],
+            }
+        )
+    return summary
+
+
+__all__ = ["curve_summary", "learning_curve"]

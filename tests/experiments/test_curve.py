@@ -1,0 +1,130 @@
+"""Milestone checkpoints (``train --keep-every``) and the learning curve over them
+(``gpbppo eval curve``): which checkpoints are kept, through pruning and resumption, and that
+every point of the curve is ``gpbppo evaluate``'s paired fraction on the same episodes."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import TINY
+
+from gpbppo.checkpoint import (
+    CheckpointError,
+    checkpoint_name,
+    checkpoint_step,
+    list_checkpoints,
+    milestone_checkpoints,
+    prune_checkpoints,
+)
+from gpbppo.cli import main
+from gpbppo.ppo import PPOConfig
+from gpbppo.results_io import read_csv
+from gpbppo.training import train
+
+# 64 steps an update, a checkpoint every 4 updates: steps 0, 256, ..., 4096
+CONFIG = PPOConfig(**TINY)
+EVERY = 1000
+MILESTONES = [0, 1024, 2048, 3072, 4096]  # the first checkpoint at or past each 1000
+
+
+def steps_of(run_dir):
+    return [checkpoint_step(f) for f in list_checkpoints(run_dir)]
+
+
+def test_checkpoint_step_reads_the_name_and_refuses_others(tmp_path):
+    assert checkpoint_step(tmp_path / checkpoint_name(123_456)) == 123_456
+    with pytest.raises(CheckpointError, match="step_<step>.npz"):
+        checkpoint_step(tmp_path / "latest.npz")
+
+
+def test_milestones_are_the_first_checkpoint_past_each_multiple(tmp_path):
+    files = [tmp_path / checkpoint_name(s) for s in (0, 300, 600, 999, 1000, 1200, 2500, 4100)]
+    kept = [checkpoint_step(f) for f in milestone_checkpoints(files, 1000)]
+    # 0 for 0; 1000 for 1000 (999 is short of it); 2500 for 2000; 4100 for both 3000 and 4000
+    assert kept == [0, 1000, 2500, 4100]
+    assert milestone_checkpoints(files, 0) == []
+
+
+def test_pruning_as_a_run_goes_keeps_exactly_the_milestones_and_the_newest(tmp_path):
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    steps = np.cumsum(rng.integers(1, 700, size=60))
+    for step in steps:  # written one by one, pruned after each, as the trainer does
+        (folder / checkpoint_name(int(step))).write_bytes(b"")
+        prune_checkpoints(tmp_path, keep=2, keep_every=EVERY)
+    # what survives is what the whole history's milestones and the 2 newest are: pruning
+    # never dropped a checkpoint that a later one would have made a milestone
+    whole = [folder / checkpoint_name(int(s)) for s in steps]
+    expected = {checkpoint_step(f) for f in milestone_checkpoints(whole, EVERY)}
+    expected |= {int(s) for s in steps[-2:]}
+    assert steps_of(tmp_path) == sorted(expected)
+    assert len(expected) < len(steps)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("curve") / "run"
+    train(CONFIG, seed=1, out=out, chunk_updates=4, keep=1, keep_every=EVERY, progress=False)
+    return out
+
+
+def test_a_run_keeps_its_milestones_and_records_them(run):
+    assert steps_of(run) == MILESTONES
+    assert json.loads((run / "run.json").read_text())["keep_every"] == EVERY
+
+
+def test_a_resumed_run_keeps_the_milestones_run_json_records(run, tmp_path):
+    resumed = tmp_path / "resumed"
+    resumed.mkdir()
+    (resumed / "checkpoints").mkdir()
+    (resumed / "run.json").write_bytes((run / "run.json").read_bytes())
+    # the run as if killed after its step-2048 checkpoint
+    for step in (0, 1024, 2048):
+        name = checkpoint_name(step)
+        (resumed / "checkpoints" / name).write_bytes((run / "checkpoints" / name).read_bytes())
+    train(None, out=resumed, chunk_updates=4, keep=1, resume=True, progress=False)
+    assert steps_of(resumed) == MILESTONES
+    for step in (3072, 4096):  # retrained: the same checkpoints bit for bit
+        name = checkpoint_name(step)
+        a, b = (np.load(r / "checkpoints" / name) for r in (run, resumed))
+        assert set(a.files) == set(b.files)
+        for key in a.files:
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_keep_every_needs_a_run_directory_and_a_non_negative_value(tmp_path):
+    with pytest.raises(ValueError, match="run directory"):
+        train(CONFIG, keep_every=EVERY, progress=False)
+    with pytest.raises(ValueError, match=">= 0"):
+        train(CONFIG, out=tmp_path / "bad", keep_every=-1, progress=False)
+
+
+def test_eval_curve_is_the_evaluated_paired_fraction_at_every_checkpoint(run, tmp_path, capsys):
+    out = tmp_path / "curve"
+    args = ["eval", "curve", str(run), "--episodes", "6", "--seed", "3", "--out", str(out)]
+    assert main([*args, "--preference", "1,0", "--preference", "0.5,0.5"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("step ") == len(MILESTONES)
+    rows = read_csv(out / "curve.csv")
+    assert [int(r["step"]) for r in rows] == [s for s in MILESTONES for _ in range(2)]
+    # the same layouts at every checkpoint: one optimum per preference
+    for w in (0, 1):
+        assert len({rows[i]["optimum_mean"] for i in range(w, len(rows), 2)}) == 1
+    assert (out / "curve.png").stat().st_size > 1000
+    summary = json.loads((out / "curve.json").read_text())
+    assert [p["step"] for p in summary["by_step"]] == MILESTONES
+    # the last point is `gpbppo evaluate`'s figure for the newest checkpoint, same episodes
+    assert main(["evaluate", str(run), "--preference", "1,0", "--preference", "0.5,0.5",
+                 "--episodes", "6", "--seed", "3", "--json"]) == 0  # fmt: skip
+    evaluated = json.loads(capsys.readouterr().out)["results"]
+    for row, reference in zip(rows[-2:], evaluated, strict=True):
+        assert row["fraction_of_optimum"] == pytest.approx(reference["fraction_of_optimum"])
+        assert row["return_mean"] == pytest.approx(reference["return_mean"])
+
+
+def test_eval_curve_refuses_a_checkpoint_file_in_one_line(run, tmp_path, capsys):
+    file = list_checkpoints(run)[-1]
+    assert main(["eval", "curve", str(file), "--episodes", "2", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a run directory" in err[0]
