@@ -1,9 +1,17 @@
-"""End-to-end learning on gather-2obj within a CI budget (~3 minutes of 2 CPU cores).
+"""End-to-end learning on gather-2obj within a CI budget (about a minute of 2 CPU cores).
 
-A random policy returns about 0.6 at every preference; a trainer that does not learn (no
-gradient applied, preference ignored, wrong advantages) stays near it. After 300k steps the
-GPB policy collects at least 0.45 more than that at both extremes and at the balanced
-preference.
+The tested config is the project's preset ``aligned`` without its egocentric view (the time-to-go
+plane, the item-value plane, the no-op mask, lr 1e-3: the view costs 2.7x the compute a step
+and its re-centring is tested exactly in test_preference_input.py). With the no-op mask a
+random policy returns about 1.2 at every preference; a trainer that does not learn (no gradient
+applied, wrong advantages, rewards lost between the rollout and the update) stays near it.
+(That the policy follows the preference is the ablation's measure, docs/results/ablation:
+at this budget it barely does yet.) After 50k steps the
+policy returns about 4 at both extremes and at the balanced preference (seeds 0-2: 3.88-4.08,
+2026-12-20), two thirds of the optimum's 6.0 and 5.6.
+
+The thesis' own config learns far more slowly per step (1.22-1.29 after 300k steps, against
+0.6 for a random policy); that run, five minutes on 2 cores, is kept as a slow test.
 """
 
 import jax
@@ -18,27 +26,40 @@ from gpbppo.ppo.train import PPO
 from gpbppo.training import train
 
 PREFERENCES = [[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]]
+TESTED = PPOConfig.from_preset("aligned", egocentric=False, total_steps=50_000)
 
 
-@pytest.fixture(scope="module")
-def random_returns():
-    config = PPOConfig()
+def random_returns(config: PPOConfig) -> np.ndarray:
     ppo = PPO.create(config)
     params = init_params(ppo.network, jax.random.PRNGKey(0), ppo.env.observation_shape)
     policy = policy_from_params(config, params)  # untrained: near-uniform logits
     return evaluate(policy, PREFERENCES, 500, jax.random.PRNGKey(1)).returns.mean(1)
 
 
-def test_random_policy_baseline(random_returns):
-    assert np.all((random_returns > 0.4) & (random_returns < 0.8)), random_returns
+def test_random_policy_baselines():
+    thesis, masked = random_returns(PPOConfig()), random_returns(TESTED)
+    assert np.all((thesis > 0.4) & (thesis < 0.8)), thesis
+    # masked: no step is wasted on a wall or a collect towards nothing
+    assert np.all((masked > 0.9) & (masked < 1.5)), masked
 
 
-def test_gpb_ppo_learns_on_gather_2obj_within_ci_budget(random_returns):
+def test_gpb_ppo_learns_on_gather_2obj_within_ci_budget():
+    baseline = random_returns(TESTED)
+    policy = train(TESTED, seed=0, progress=False)
+    trained = evaluate(policy, PREFERENCES, 500, jax.random.PRNGKey(1)).returns.mean(1)
+    # the margin, not a ratio: rounding-level changes of the update move one seed's returns at
+    # a small budget by a few tenths; 3.2 leaves 0.7 below the lowest of seeds 0-2
+    assert np.all(trained > 3.2), trained
+    assert np.all(trained > baseline + 2.0), (trained, baseline)
+
+
+@pytest.mark.slow  # about five minutes on 2 cores
+def test_the_thesis_config_learns_within_300k_steps():
     config = PPOConfig(total_steps=300_000, learning_rate=1e-3)
+    baseline = random_returns(config)
     policy = train(config, seed=0, progress=False)
     trained = evaluate(policy, PREFERENCES, 500, jax.random.PRNGKey(1)).returns.mean(1)
-    # random: 0.6-0.7; a trainer that does not learn stays there. The margin, not a ratio:
-    # rounding-level changes of the update (same maths to 1e-8) move this one seed's returns
+    # rounding-level changes of the update (same maths to 1e-8) moved this one seed's returns
     # by +-0.3 at this budget (1.50-1.69 before the action distributions, 1.22-1.29 after)
     assert np.all(trained > 1.15), trained
-    assert np.all(trained > random_returns + 0.45), (trained, random_returns)
+    assert np.all(trained > baseline + 0.45), (trained, baseline)
