@@ -128,3 +128,15 @@ def test_eval_curve_refuses_a_checkpoint_file_in_one_line(run, tmp_path, capsys)
     assert main(["eval", "curve", str(file), "--episodes", "2", "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a run directory" in err[0]
+
+
+def test_train_keep_every_on_the_command_line_is_recorded(tmp_path):
+    out = tmp_path / "run"
+    tiny = ["num_steps=16", "num_minibatches=2", "num_epochs=2", "conv_features=8"]
+    tiny += ["trunk_features=16", "head_features=16"]
+    argv = ["train", "--preset", "thesis", "--steps", "256", "--num-envs", "4", "--quiet"]
+    for item in tiny:
+        argv += ["--set", item]
+    assert main([*argv, "--keep-every", "1e2", "--out", str(out)]) == 0
+    assert json.loads((out / "run.json").read_text())["keep_every"] == 100
+    assert steps_of(out) == [0, 256]
