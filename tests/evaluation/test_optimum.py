@@ -363,6 +363,31 @@ def test_the_finite_horizon_objective_plan_matches_exhaustive_search(seed):
         assert at_one.returns[0] == pytest.approx(optimum, abs=1e-6)
 
 
+def test_the_finite_horizon_table_is_the_same_in_chunks(monkeypatch):
+    """Processing each subset layer in chunks (``FINITE_CHUNK_BYTES``, what lets gather-3obj's
+    18 items over 40 steps fit in memory) gives the same table, entry for entry, as whole
+    layers: here one subset per chunk against one chunk per layer."""
+    from gpbppo.evaluation import orders
+
+    rng = np.random.default_rng(7)
+    n, horizon = 7, 12
+    start = rng.integers(1, 5, n)
+    dist = rng.integers(1, 5, (n, n))
+    dist = np.minimum(dist, dist.T)
+    np.fill_diagonal(dist, 0)
+    values = rng.uniform(0.1, 1.0, n).astype(np.float32)
+    discount = (0.9 ** (np.arange(horizon + 1) - 1.0)).astype(np.float32)
+    assert orders.finite_table_bytes(18, 40) < orders.FINITE_TABLE_BUDGET  # gather-3obj fits
+    orders._finite_discounted_table.cache_clear()
+    whole = np.asarray(orders._finite_discounted_table(n, horizon)(start, dist, values, discount))
+    monkeypatch.setattr(orders, "FINITE_CHUNK_BYTES", 1)
+    orders._finite_discounted_table.cache_clear()
+    chunked = orders._finite_discounted_table(n, horizon)(start, dist, values, discount)
+    orders._finite_discounted_table.cache_clear()  # no one-row programme for later tests
+    assert (whole > 0).sum() > 100  # reachable orders: the comparison is not of empty tables
+    np.testing.assert_array_equal(whole, np.asarray(chunked))
+
+
 def test_the_finite_horizon_objective_is_not_capped_on_gather_2obj():
     """The project preset's objective (time observed, horizon terminal, gamma 0.995) keeps
     its plans within 0.5% of the optimum of the same layouts at every selected preference

@@ -543,7 +543,8 @@ def add_parsers(sub) -> None:
         "--horizon-terminal",
         action="store_true",
         help="with --discounted: the return discounted at GAMMA within the horizon instead, the "
-        "objective of a run that observes time (observe_time, the project preset's)",
+        "objective of a run that observes time (observe_time, the project preset's; "
+        "gather-3obj: about 8 s per layout with all 18 items in play)",
     )
     o.add_argument("--json", action="store_true", help="print JSON instead of a table")
     o.set_defaults(func=cmd_optimum)

@@ -23,9 +23,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-# bytes the finite-horizon discounted programme may hold for one layout (table and the widest
-# layer's temporaries): 12 items over 25 steps take 20 MiB, 16 over 40 0.7 GiB, 18 3.4 GiB
+# bytes the finite-horizon discounted programme may hold for one layout (its table and one
+# chunk's temporaries): 12 items over 25 steps take 20 MiB, 16 over 40 0.23 GiB, 18 (all of
+# gather-3obj's) over 40 0.8 GiB
 FINITE_TABLE_BUDGET = 1 << 30
+# bytes of the temporaries of one chunk of a subset layer: the (T+1, L, m, m) gathers of the
+# widest layers exceed the table itself (18 items: 2.6 GiB for layer 9), so layers are
+# processed in chunks of subsets, which never depend on each other (their predecessors lie
+# in smaller layers)
+FINITE_CHUNK_BYTES = 64 * 2**20
 
 
 def subsets_by_size(n: int) -> list[np.ndarray]:
@@ -222,10 +228,17 @@ def finite_discounted_orders(
 
 
 def finite_table_bytes(n: int, horizon: int) -> int:
-    """Bytes ``_finite_discounted_table`` holds for ``n`` items: its float32 table and about
-    four temporaries of the widest layer's ``(T+1, L, m, m)`` gathers."""
-    widest = max((comb(n, m) * m * m for m in range(n + 1)), default=0)
-    return 4 * (horizon + 1) * ((1 << n) * n + 4 * widest)
+    """Bytes ``_finite_discounted_table`` holds for ``n`` items: its float32 table and the
+    temporaries of its largest chunk (about four float32 ``(T+1, L, m, m)`` gathers)."""
+    chunk = max((_chunk_rows(comb(n, m), m, horizon) * m * m for m in range(2, n + 1)), default=0)
+    return 4 * (horizon + 1) * ((1 << n) * n + 4 * chunk)
+
+
+def _chunk_rows(rows: int, size: int, horizon: int) -> int:
+    """Subsets of one layer (``rows`` of them, ``size`` items each) processed at once: as many
+    as keep four float32 ``(T+1, L, m, m)`` temporaries within ``FINITE_CHUNK_BYTES``."""
+    per_row = 16 * (horizon + 1) * size * size
+    return max(1, min(rows, FINITE_CHUNK_BYTES // per_row))
 
 
 @cache
@@ -235,16 +248,21 @@ def _finite_discounted_table(n: int, horizon: int):
     n)``, ``table[t, S, j]`` the largest discounted value of an order that collects exactly the
     set ``S``, ending on ``j`` after ``t`` steps (``-1`` where no order does).
 
-    Subset layers by size: for a set ``S`` with member ``j`` and the rest ``R = S - j``,
+    Subset layers by size, each in chunks (``FINITE_CHUNK_BYTES``): for a set ``S`` with member
+    ``j`` and the rest ``R = S - j``,
     ``table[t, S, j] = max_{i in R} table[t - d(i, j), R, i] + discount[t] v_j``. The time
     axis is what Held-Karp's "fewest steps" cannot replace here: a slower order to the same
     ``(S, j)`` may have collected its values earlier."""
     bits = 1 << np.arange(n)
     times = np.arange(horizon + 1)
-    layers = []
-    for layer in subsets_by_size(n)[2:]:
+    layers = []  # (subsets, their members, each without one member), one entry per chunk
+    for size, layer in enumerate(subsets_by_size(n)[2:], start=2):
         members = np.nonzero((layer[:, None] & bits) != 0)[1].reshape(layer.size, -1)
-        layers.append((layer, members, layer[:, None] ^ bits[members]))
+        rest = layer[:, None] ^ bits[members]
+        step = _chunk_rows(layer.size, size, horizon)
+        for first in range(0, layer.size, step):
+            chunk = slice(first, first + step)
+            layers.append((layer[chunk], members[chunk], rest[chunk]))
     unreached = np.float32(-1.0)
 
     @jax.jit
