@@ -544,7 +544,7 @@ def add_parsers(sub) -> None:
         action="store_true",
         help="with --discounted: the return discounted at GAMMA within the horizon instead, the "
         "objective of a run that observes time (observe_time, the project preset's; "
-        "gather-3obj: about 8 s per layout with all 18 items in play)",
+        "gather-3obj: 8-17 s per layout with all 18 items in play)",
     )
     o.add_argument("--json", action="store_true", help="print JSON instead of a table")
     o.set_defaults(func=cmd_optimum)
