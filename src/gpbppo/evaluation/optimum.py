@@ -59,7 +59,7 @@ Its plans are orders too, but Held-Karp's "fewest steps to ``(S, j)``" no longer
 partial order (a slower one may have collected its values earlier), so the programme
 (``orders.finite_discounted_orders``) keeps the step reached: ``table[t, S, j]``, ``O(T 2^n
 n^2)``; 1000 gather-2obj layouts take ~25 s, a gather-3obj layout with all 18 items in play
-8-17 s after a compilation of ~1 minute (its table, 0.75 GiB, is built in chunks of subsets to
+8-17 s after a compilation of ~1 minute (its table, 0.72 GiB, is built in chunks of subsets to
 stay within ``orders.FINITE_TABLE_BUDGET``). At ``gamma`` 0.995 its plans reach 99.9-100% of
 the optimum on gather-2obj: that objective costs almost nothing, unlike the thesis' one.
 
