@@ -18,6 +18,7 @@ from gpbppo.networks import (
     make_network,
     mask_logits,
     no_op_actions,
+    scale_items,
 )
 from gpbppo.ppo import PPOConfig
 
@@ -51,6 +52,37 @@ def test_weighted_network_sees_one_more_input_plane():
     # the value plane makes the output depend on how w weighs the items, not only on w's planes
     logits, values = network.apply(params, obs[None], jnp.array([[0.9, 0.1]]))
     assert logits.shape == (1, 8) and values.shape == (1, 2)
+
+
+def test_scale_items_multiplies_each_item_plane_by_its_weight_and_nothing_else():
+    env, _, obs = _network("scaled", "gather-3obj")
+    w = jnp.array([0.2, 0.0, 0.8])
+    scaled = np.asarray(scale_items(obs[None], w[None], env.item_channels))[0]
+    first, stop = env.item_channels
+    raw = np.asarray(obs)
+    np.testing.assert_array_equal(scaled[..., :first], raw[..., :first])
+    np.testing.assert_array_equal(scaled[..., stop:], raw[..., stop:])
+    np.testing.assert_allclose(scaled[..., first:stop], raw[..., first:stop] * np.asarray(w))
+    assert raw[..., first + 1].any() and not scaled[..., first + 1].any()
+
+
+def test_scaled_network_does_not_see_the_items_of_an_objective_of_weight_zero():
+    env, network, obs = _network("scaled")
+    params = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    first, _ = env.item_channels
+    without = obs.at[..., first + 1].set(0.0)  # objective 2's items gone (cells stay free)
+    assert bool(obs[..., first + 1].any())
+    both = jnp.stack([obs, without])
+    corner = network.apply(params, both, jnp.array([[1.0, 0.0]] * 2))
+    # the same logits (up to the rounding of two rows of one batched convolution)
+    np.testing.assert_allclose(corner[0][0], corner[0][1], atol=1e-7)
+    inner = network.apply(params, both, jnp.array([[0.5, 0.5]] * 2))
+    assert np.abs(inner[0][0] - inner[0][1]).max() > 1e-4
+    # the planes network sees them at any preference: the shortcut "scaled" removes
+    _, planes, _ = _network("planes")
+    base = init_params(planes, jax.random.PRNGKey(0), env.observation_shape)
+    logits, _ = planes.apply(base, both, jnp.array([[1.0, 0.0]] * 2))
+    assert np.abs(logits[0] - logits[1]).max() > 1e-4
 
 
 def test_film_starts_as_the_thesis_network_and_keeps_its_layer_names():
@@ -87,7 +119,9 @@ def test_film_gradient_reaches_the_modulation():
 
 def test_thesis_default_is_planes_and_bad_values_are_refused():
     assert PPOConfig().preference_input == "planes"
-    with pytest.raises(ValueError, match="preference_input must be one of planes, weighted"):
+    with pytest.raises(
+        ValueError, match="preference_input must be one of planes, weighted, scaled"
+    ):
         PPOConfig(preference_input="gated").validate()
 
 
@@ -165,6 +199,7 @@ def test_masked_network_never_samples_a_no_op_and_needs_a_gathering_grid():
     "field",
     [
         ("preference_input", "weighted"),
+        ("preference_input", "scaled"),
         ("preference_input", "film"),
         ("egocentric", True),
         ("mask_no_ops", True),

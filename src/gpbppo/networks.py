@@ -163,10 +163,12 @@ class ActorCritic(nn.Module):
         preference_input: how ``w`` enters besides the heads' concatenation
             (``PREFERENCE_INPUTS``): "planes", the thesis' ``K`` constant planes; "weighted",
             those plus one plane holding each cell's item value ``sum_k w_k items_k`` (needs
-            ``item_channels``); "film", those plus FiLM (Perez et al., 2018) of every conv and
+            ``item_channels``); "scaled", "weighted" with each item plane ``k`` scaled by
+            ``w_k`` in place (an objective of weight 0 is not seen at all); "film", those plus FiLM (Perez et al., 2018) of every conv and
             the dense trunk: features scaled by ``1 + gamma(w)`` and shifted by ``beta(w)``.
         item_channels: ``(first, stop)`` of the observation's item planes, one per objective
-            (the gathering grids': ``GatheringEnv.item_channels``); for "weighted".
+            (the gathering grids': ``GatheringEnv.item_channels``); for "weighted" and
+            "scaled".
         egocentric: see the grid re-centred on the agent (``egocentric_view``) instead of as
             it is (the thesis); the trunk then convolves a ``(2H - 1, 2W - 1)`` grid.
         agent_channel: the observation's agent plane (``GatheringEnv.agent_channel``); for
@@ -198,9 +200,15 @@ class ActorCritic(nn.Module):
             no_op = no_op_actions(obs, self.free_channel, self.agent_channel, self.item_channels)
         if self.egocentric:  # before the constant planes, which stay constant everywhere
             obs = egocentric_view(obs, self.agent_channel)
+        preference_input = check_preference_input(self.preference_input)
+        values_plane = None
+        if preference_input in (WEIGHTED, SCALED):
+            values_plane = item_values(obs, preference, self.item_channels)
+        if preference_input == SCALED:
+            obs = scale_items(obs, preference, self.item_channels)
         x = augment(obs, preference)
-        if check_preference_input(self.preference_input) == WEIGHTED:
-            x = jnp.concatenate([x, item_values(obs, preference, self.item_channels)], -1)
+        if values_plane is not None:
+            x = jnp.concatenate([x, values_plane], -1)
         x = x.reshape(-1, *x.shape[-3:])
         w = preference.reshape(-1, preference.shape[-1])
         film = self.preference_input == FILM
@@ -225,8 +233,8 @@ class ActorCritic(nn.Module):
         )
 
 
-PLANES, WEIGHTED, FILM = "planes", "weighted", "film"
-PREFERENCE_INPUTS = (PLANES, WEIGHTED, FILM)
+PLANES, WEIGHTED, SCALED, FILM = "planes", "weighted", "scaled", "film"
+PREFERENCE_INPUTS = (PLANES, WEIGHTED, SCALED, FILM)
 
 
 def check_preference_input(value: str, name: str = "preference_input") -> str:
@@ -252,6 +260,27 @@ def item_values(
     items = obs[..., first:stop]
     weights = preference[..., None, None, :].astype(items.dtype)
     return (items * weights).sum(-1, keepdims=True)
+
+
+def scale_items(
+    obs: jax.Array, preference: jax.Array, item_channels: tuple[int, int] | None
+) -> jax.Array:
+    """``obs (..., H, W, C)`` with each item plane ``obs[..., first + k]`` multiplied by ``w_k``
+    (``preference (..., K)``); the other planes unchanged.
+
+    Why: on the gathering grids an item never blocks a route (a collect steps into its cell),
+    so at ``w`` the scalarised task sees the items only through their values ``w_k``; the raw
+    planes also show every item as worth collecting, a "collect what is near" shortcut that a
+    policy learns first (docs/results/ablation: at [1, 0] the policy collects about four of
+    the six worthless items). Scaled, an objective of weight 0 is not seen at all, and at any
+    other ``w`` each plane still tells its objective apart for the vector critic."""
+    if item_channels is None:
+        raise ValueError('preference_input "scaled" needs the observation\'s item planes')
+    first, stop = item_channels
+    weights = preference[..., None, None, :].astype(obs.dtype)
+    return jnp.concatenate(
+        [obs[..., :first], obs[..., first:stop] * weights, obs[..., stop:]], axis=-1
+    )
 
 
 def egocentric_view(obs: jax.Array, agent_channel: int | None) -> jax.Array:

@@ -87,7 +87,8 @@ class PPOConfig:
     preference_input: str = "planes"
     """How the preference enters the grid network besides the heads' concatenation: "planes"
     (the thesis' K constant input planes), "weighted" (also a plane of each cell's item value
-    w . items) or "film" (also FiLM of every conv and the dense trunk by w)."""
+    w . items), "scaled" ("weighted" with each item plane k multiplied by w_k, so an objective
+    of weight 0 is not seen) or "film" (also FiLM of every conv and the dense trunk by w)."""
     relabel_preferences: int = 0
     """GPB PPO: each update also learns from its rollout under this many other preferences per
     environment (drawn from ``sampling``), with V-trace advantages and value targets from the
