@@ -124,7 +124,7 @@ def _conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
 
 @_conv.def_vmap
 def _vmap_conv(axis_size, in_batched, x, kernel):
-    """As ``networks._vmap_conv``: one kernel folds the batch into the conv's own; a batch of
+    """As ``networks.layers._vmap_conv``: one kernel folds the batch into the conv's own; a batch of
     kernels (vmapped runs) is mapped one kernel at a time, not run as a grouped convolution
     (XLA:CPU's slow path)."""
     x_batched, kernel_batched = in_batched
@@ -139,7 +139,7 @@ def _vmap_conv(axis_size, in_batched, x, kernel):
 @jax.custom_batching.custom_vmap
 def _kernel_gradient(x: jax.Array, grad: jax.Array) -> jax.Array:
     """``(3, 3, C, F)`` float32 from bf16 ``x (B, H, W, C)`` and ``grad (B, H, W, F)``: one
-    ``(9C, BHW) @ (BHW, F)`` matmul over channel-major patches (``networks._kernel_gradient``)."""
+    ``(9C, BHW) @ (BHW, F)`` matmul over channel-major patches (``networks.layers._kernel_gradient``)."""
     _, height, width, channels = x.shape
     padded = jnp.pad(x.transpose(3, 0, 1, 2), ((0, 0), (0, 0), (1, 1), (1, 1)))  # (C,B,H+2,W+2)
     patches = jnp.stack(
@@ -151,7 +151,7 @@ def _kernel_gradient(x: jax.Array, grad: jax.Array) -> jax.Array:
 
 @_kernel_gradient.def_vmap
 def _vmap_kernel_gradient(axis_size, in_batched, x, grad):
-    """One run at a time, as ``networks._vmap_kernel_gradient``."""
+    """One run at a time, as ``networks.layers._vmap_kernel_gradient``."""
     x, grad = (
         a if batched else jnp.broadcast_to(a, (axis_size, *a.shape))
         for a, batched in zip((x, grad), in_batched, strict=True)

@@ -17,135 +17,24 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpbppo import mixed_precision
 from gpbppo.distributions import Categorical, Distribution, GaussianHead
-from gpbppo.envs.gathering.env import DIRECTIONS
-from gpbppo.mixed_precision import FLOAT32, check_precision
+from gpbppo.mixed_precision import FLOAT32
+from gpbppo.networks.grid_inputs import (
+    FILM,
+    SCALED,
+    WEIGHTED,
+    augment,
+    check_preference_input,
+    egocentric_view,
+    item_values,
+    mask_logits,
+    no_op_actions,
+    scale_items,
+)
+from gpbppo.networks.layers import Conv3x3, dense, heads, modulate
 
 if TYPE_CHECKING:  # annotations only: the config's package imports this module
     from gpbppo.ppo.config import PPOConfig
-
-
-def augment(obs: jax.Array, preference: jax.Array) -> jax.Array:
-    """The thesis' state augmentation: append ``K`` constant planes holding ``w_i``.
-
-    ``obs (..., H, W, C)``, ``preference (..., K)`` -> ``(..., H, W, C + K)``.
-    """
-    planes = jnp.broadcast_to(
-        preference[..., None, None, :], (*obs.shape[:-1], preference.shape[-1])
-    )
-    return jnp.concatenate([obs, planes.astype(obs.dtype)], axis=-1)
-
-
-_DIMENSIONS = ("NHWC", "HWIO", "NHWC")
-
-
-@jax.custom_batching.custom_vmap
-def _conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
-    """``lax.conv``, stride 1, "SAME" padding, NHWC x HWIO -> NHWC; batched by ``_vmap_conv``."""
-    return jax.lax.conv_general_dilated(x, kernel, (1, 1), "SAME", dimension_numbers=_DIMENSIONS)
-
-
-@_conv.def_vmap
-def _vmap_conv(axis_size, in_batched, x, kernel):
-    """vmap of a convolution: a batch of inputs with one kernel folds into the conv's own batch
-    dimension; a batch of kernels (vmapped training runs) is mapped one kernel at a time.
-
-    Why: vmap's default turns per-run kernels into one grouped convolution, which XLA:CPU runs
-    on a slow path (ten vmapped runs trained at 0.3x the speed of the same runs in sequence).
-    """
-    x_batched, kernel_batched = in_batched
-    if not kernel_batched:
-        out = _conv(x.reshape(-1, *x.shape[2:]), kernel)
-        return out.reshape(axis_size, -1, *out.shape[1:]), True
-    if not x_batched:
-        x = jnp.broadcast_to(x, (axis_size, *x.shape))
-    return jax.lax.map(lambda pair: _conv(*pair), (x, kernel)), True
-
-
-@jax.custom_vjp
-def conv3x3(x: jax.Array, kernel: jax.Array) -> jax.Array:
-    """3x3, stride-1, zero-padded ("SAME") convolution: ``x (B, H, W, C)``, ``kernel (3, 3, C,
-    F)`` (HWIO) -> ``(B, H, W, F)``, with a hand-written gradient.
-
-    Why a custom VJP: inside ``lax.scan`` XLA:CPU runs autodiff's batch-grouped kernel-gradient
-    convolution on a slow path (measured ~40x slower than the same op outside the loop, 95 ms
-    vs 2.3 ms at B=128, 8x8x32). The input gradient stays a convolution; the kernel gradient
-    is one matmul over channel-major patches (``_kernel_gradient``). Training steps/s vs
-    the earlier shifted-slice ("im2col") network: ~1.4x on gather-2obj, ~1.9x on gather-3obj.
-    """
-    return _conv(x, kernel)
-
-
-def _conv3x3_forward(x, kernel):
-    return _conv(x, kernel), (x, kernel)
-
-
-@jax.custom_batching.custom_vmap
-def _kernel_gradient(x: jax.Array, grad: jax.Array) -> jax.Array:
-    """``(3, 3, C, F)``: d/dkernel[dy, dx, c, f] = sum_{b,h,w} x_pad[b, h+dy, w+dx, c] grad[b, h, w, f].
-
-    Patches laid out ``(9 C, B H W)`` make it one plain ``(9C, BHW) @ (BHW, F)`` matmul, which
-    measured faster than the same contraction as a convolution or over ``(BHW, 9C)`` patches.
-    """
-    _, height, width, channels = x.shape
-    padded = jnp.pad(x.transpose(3, 0, 1, 2), ((0, 0), (0, 0), (1, 1), (1, 1)))  # (C,B,H+2,W+2)
-    patches = jnp.stack(
-        [padded[:, :, dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
-    )  # (9, C, B, H, W)
-    grad_kernel = patches.reshape(9 * channels, -1) @ grad.reshape(-1, grad.shape[-1])
-    return grad_kernel.reshape(3, 3, channels, -1)
-
-
-@_kernel_gradient.def_vmap
-def _vmap_kernel_gradient(axis_size, in_batched, x, grad):
-    """One run at a time: batched, the patches' layout cost a transpose as large as the matmul."""
-    x, grad = (
-        a if batched else jnp.broadcast_to(a, (axis_size, *a.shape))
-        for a, batched in zip((x, grad), in_batched, strict=True)
-    )
-    return jax.lax.map(lambda pair: _kernel_gradient(*pair), (x, grad)), True
-
-
-def _conv3x3_backward(residuals, grad):
-    x, kernel = residuals
-    # d/dx: correlation with the spatially flipped kernel, input/output channels swapped
-    grad_x = _conv(grad, jnp.flip(kernel, (0, 1)).transpose(0, 1, 3, 2))
-    return grad_x, _kernel_gradient(x, grad)
-
-
-conv3x3.defvjp(_conv3x3_forward, _conv3x3_backward)
-
-
-class Conv3x3(nn.Module):
-    """A 3x3, stride-1, zero-padded convolution with bias (``conv3x3``); kernel ``(3, 3, C, F)``.
-
-    The orthogonal initialiser treats the kernel as ``(9 C, F)``, as for a dense layer over the
-    flattened 3x3 neighbourhood. ``precision="bf16"`` convolves with bf16 operands and fp32
-    accumulation (``mixed_precision.conv3x3``); the parameters are the same either way.
-    """
-
-    features: int
-    kernel_init: nn.initializers.Initializer = nn.initializers.orthogonal(np.sqrt(2))
-    precision: str = FLOAT32
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        kernel = self.param("kernel", self.kernel_init, (3, 3, x.shape[-1], self.features))
-        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
-        conv = conv3x3 if check_precision(self.precision) == FLOAT32 else mixed_precision.conv3x3
-        return conv(x, kernel) + bias
-
-
-def dense(
-    features: int, kernel_init: nn.initializers.Initializer, precision: str = FLOAT32
-) -> nn.Dense:
-    """A ``flax.linen.Dense`` layer (created inside a compact ``__call__``, so it keeps flax's
-    automatic name ``Dense_<i>``) whose matmul is bf16-operand / fp32-accumulate when
-    ``precision="bf16"`` (``mixed_precision.dot_general``); float32 is flax's own Dense."""
-    if check_precision(precision) == FLOAT32:
-        return nn.Dense(features, kernel_init=kernel_init)
-    return nn.Dense(features, kernel_init=kernel_init, dot_general=mixed_precision.dot_general)
 
 
 class ActorCritic(nn.Module):
@@ -231,160 +120,6 @@ class ActorCritic(nn.Module):
             logits,
             values.reshape(*batch_shape, self.num_objectives),
         )
-
-
-PLANES, WEIGHTED, SCALED, FILM = "planes", "weighted", "scaled", "film"
-PREFERENCE_INPUTS = (PLANES, WEIGHTED, SCALED, FILM)
-
-
-def check_preference_input(value: str, name: str = "preference_input") -> str:
-    """``value`` if it is one of ``PREFERENCE_INPUTS``, else ``ValueError`` listing them."""
-    if value not in PREFERENCE_INPUTS:
-        raise ValueError(f"{name} must be one of {', '.join(PREFERENCE_INPUTS)}, got {value!r}")
-    return value
-
-
-def item_values(
-    obs: jax.Array, preference: jax.Array, item_channels: tuple[int, int] | None
-) -> jax.Array:
-    """One plane ``(..., H, W, 1)``: the scalarised value ``sum_k w_k items_k`` of the item in
-    each cell, from the item planes ``obs[..., first:stop]`` (one per objective).
-
-    Why: at preference ``w`` the scalarised task depends on the items only through these
-    values (collecting an item of objective ``k`` yields ``e_k``, worth ``w_k``), so the plane
-    shows the policy directly what each cell is worth, which the constant planes leave the
-    convolutions to compute by multiplying two inputs (something ReLU layers do poorly)."""
-    if item_channels is None:
-        raise ValueError('preference_input "weighted" needs the observation\'s item planes')
-    first, stop = item_channels
-    items = obs[..., first:stop]
-    weights = preference[..., None, None, :].astype(items.dtype)
-    return (items * weights).sum(-1, keepdims=True)
-
-
-def scale_items(
-    obs: jax.Array, preference: jax.Array, item_channels: tuple[int, int] | None
-) -> jax.Array:
-    """``obs (..., H, W, C)`` with each item plane ``obs[..., first + k]`` multiplied by ``w_k``
-    (``preference (..., K)``); the other planes unchanged.
-
-    Why: on the gathering grids an item never blocks a route (a collect steps into its cell),
-    so at ``w`` the scalarised task sees the items only through their values ``w_k``; the raw
-    planes also show every item as worth collecting, a "collect what is near" shortcut that a
-    policy learns first (docs/results/ablation: at [1, 0] the policy collects about four of
-    the six worthless items). Scaled, an objective of weight 0 is not seen at all, and at any
-    other ``w`` each plane still tells its objective apart for the vector critic."""
-    if item_channels is None:
-        raise ValueError('preference_input "scaled" needs the observation\'s item planes')
-    first, stop = item_channels
-    weights = preference[..., None, None, :].astype(obs.dtype)
-    return jnp.concatenate(
-        [obs[..., :first], obs[..., first:stop] * weights, obs[..., stop:]], axis=-1
-    )
-
-
-def egocentric_view(obs: jax.Array, agent_channel: int | None) -> jax.Array:
-    """The grid re-centred on the agent: ``obs (..., H, W, C)`` -> ``(..., 2H - 1, 2W - 1, C)``
-    with the agent's cell at the centre ``(H - 1, W - 1)`` and every cell of the grid at its
-    offset from the agent; cells beyond the border are 0 in every plane (so their "free"
-    plane reads as a wall). The agent's cell is the one-hot plane ``obs[..., agent_channel]``.
-
-    Why: seen as it is, the grid makes the policy learn "an item up and to the left" once per
-    agent position (the dense layer after the convolutions ties each feature to a cell); seen
-    from the agent it is one pattern, wherever the agent stands. Every cell stays in view.
-
-    The shift is two contractions with one-hot shift matrices, no gather: ``rows[b, i, h]``
-    is 1 where row ``h`` of the grid lands on row ``i`` of the view for example ``b``.
-    """
-    if agent_channel is None:
-        raise ValueError("egocentric needs the observation's agent plane (a gathering grid)")
-    height, width = obs.shape[-3], obs.shape[-2]
-    agent = obs[..., agent_channel]  # (..., H, W) one-hot
-
-    def shifts(n: int) -> np.ndarray:
-        """``(n, 2n - 1, n)``: ``[p, i, h] = 1`` iff grid index ``h`` is view index ``i`` when
-        the agent stands at ``p`` (``h = i + p - (n - 1)``)."""
-        p, i, h = np.ogrid[:n, : 2 * n - 1, :n]
-        return (h == i + p - (n - 1)).astype(np.float32)
-
-    rows = jnp.einsum("...p,pih->...ih", agent.sum(-1), shifts(height).astype(obs.dtype))
-    cols = jnp.einsum("...q,qjw->...jw", agent.sum(-2), shifts(width).astype(obs.dtype))
-    return jnp.einsum("...ih,...hwc,...jw->...ijc", rows, obs, cols)
-
-
-def no_op_actions(
-    obs: jax.Array, free_channel: int | None, agent_channel: int | None, item_channels
-) -> jax.Array:
-    """Which of the gathering grids' 8 actions would leave the agent where it is: ``obs (...,
-    H, W, C)`` -> ``(..., 8)`` bool. Moves 0-3 (up, down, left, right) go nowhere into a wall,
-    the border or an item; collects 4-7 towards the same directions go nowhere unless an item
-    is there (``GatheringEnv.step``). So in each direction exactly one of the two moves the
-    agent, or neither (a wall or the border).
-
-    Each neighbour of the agent's cell is read as ``sum_{h, w} agent[h, w] x[h + dr, w + dc]``
-    over the planes padded by one cell of zeros (beyond the border: no free cell, no item).
-    """
-    if free_channel is None or agent_channel is None or item_channels is None:
-        raise ValueError("mask_no_ops needs the gathering grids' free, agent and item planes")
-    height, width = obs.shape[-3], obs.shape[-2]
-    agent = obs[..., agent_channel]
-    first, stop = item_channels
-    item = (obs[..., first:stop].sum(-1) > 0).astype(obs.dtype)
-    free = obs[..., free_channel]
-    pad = [(0, 0)] * (obs.ndim - 3) + [(1, 1), (1, 1)]
-    free, item = jnp.pad(free, pad), jnp.pad(item, pad)
-
-    def neighbour(plane: jax.Array, dr: int, dc: int) -> jax.Array:
-        shifted = plane[..., 1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width]
-        return (agent * shifted).sum((-2, -1)) > 0
-
-    offsets = [(int(dr), int(dc)) for dr, dc in np.asarray(DIRECTIONS)]  # the env's own moves
-    has_item = jnp.stack([neighbour(item, dr, dc) for dr, dc in offsets], -1)
-    is_free = jnp.stack([neighbour(free, dr, dc) for dr, dc in offsets], -1)
-    return jnp.concatenate([~is_free | has_item, ~has_item], -1)
-
-
-def mask_logits(logits: jax.Array, masked: jax.Array) -> jax.Array:
-    """``logits (..., A)`` with the ``masked (..., A)`` actions at a large negative value, so
-    their probability is exactly 0 in float32 (a finite value, not -inf: the entropy's
-    ``p log p`` stays 0 rather than NaN). Where every action is masked (an agent walled in on
-    all four sides) the logits are left as they are."""
-    masked = masked & ~masked.all(-1, keepdims=True)
-    return jnp.where(masked, jnp.asarray(-1e9, logits.dtype), logits)
-
-
-def modulate(x: jax.Array, w: jax.Array, name: str) -> jax.Array:
-    """FiLM, called inside a compact ``__call__``: ``x * (1 + gamma) + beta`` with ``(gamma,
-    beta) = Dense(2F)(w)`` per example; ``x (B, ..., F)``, ``w (B, K)``.
-
-    The layer starts at zero (the identity: the network begins as the thesis' one) and is
-    named, so that the other layers keep their automatic names (``layer_names``)."""
-    features = x.shape[-1]
-    film = nn.Dense(2 * features, kernel_init=nn.initializers.zeros_init(), name=name)(w)
-    film = film.reshape(w.shape[0], *([1] * (x.ndim - 2)), 2 * features)
-    gamma, beta = film[..., :features], film[..., features:]
-    return x * (1.0 + gamma) + beta
-
-
-def heads(
-    x: jax.Array,
-    w: jax.Array,
-    num_actions: int,
-    num_objectives: int,
-    features: int,
-    precision: str = FLOAT32,
-) -> tuple[jax.Array, jax.Array]:
-    """The actor and vector-critic heads both networks share, called inside a module's
-    compact ``__call__``: the trunk's features ``x (B, F)`` with the raw preference ``w (B, K)``
-    concatenated again, then two dense layers each -> ``logits (B, A)``, ``values (B, K)``.
-    ``precision``: the dense layers' (``dense``)."""
-    ortho = nn.initializers.orthogonal
-    x = jnp.concatenate([x, w], axis=-1)
-    a = nn.relu(dense(features, ortho(np.sqrt(2)), precision)(x))
-    logits = dense(num_actions, ortho(0.01), precision)(a)
-    v = nn.relu(dense(features, ortho(np.sqrt(2)), precision)(x))
-    values = dense(num_objectives, ortho(1.0), precision)(v)
-    return logits, values
 
 
 class MLPActorCritic(nn.Module):

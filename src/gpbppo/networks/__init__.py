@@ -1,0 +1,74 @@
+"""The GPB PPO networks (docs/spec.md §3), one module per concern:
+
+- ``actor_critic``: the CNN actor-critic over the preference-augmented grid and its MLP twin
+  over vector observations, their parameters (``init_params``, ``layer_names``) and
+  ``make_network``, which builds the one a config describes for an environment;
+- ``grid_inputs``: what the grid network sees: the thesis' preference planes, the other ways
+  ``w`` enters (``PREFERENCE_INPUTS``), the egocentric view and the no-op action mask;
+- ``layers``: the 3x3 convolution with its own gradient and batching rules, dense layers,
+  FiLM and the heads both networks share.
+
+Imports flow ``layers``, ``grid_inputs`` -> ``actor_critic``; the names below are the public
+interface (``from gpbppo.networks import make_network``).
+
+Shapes: ``obs (..., H, W, C)`` (or ``(..., D)`` for the MLP), ``preference (..., K)`` ->
+``logits (..., A)``, ``values (..., K)``.
+"""
+
+from gpbppo.networks.actor_critic import (
+    HEAD_ROLES,
+    OBS_CLIP,
+    OBS_STATS,
+    ActorCritic,
+    MLPActorCritic,
+    action_distribution,
+    init_params,
+    layer_names,
+    make_network,
+    update_observation_stats,
+)
+from gpbppo.networks.grid_inputs import (
+    FILM,
+    PLANES,
+    PREFERENCE_INPUTS,
+    SCALED,
+    WEIGHTED,
+    augment,
+    check_preference_input,
+    egocentric_view,
+    item_values,
+    mask_logits,
+    no_op_actions,
+    scale_items,
+)
+from gpbppo.networks.layers import Conv3x3, conv3x3, dense, heads, modulate
+
+__all__ = [
+    "FILM",
+    "HEAD_ROLES",
+    "OBS_CLIP",
+    "OBS_STATS",
+    "PLANES",
+    "PREFERENCE_INPUTS",
+    "SCALED",
+    "WEIGHTED",
+    "ActorCritic",
+    "Conv3x3",
+    "MLPActorCritic",
+    "action_distribution",
+    "augment",
+    "check_preference_input",
+    "conv3x3",
+    "dense",
+    "egocentric_view",
+    "heads",
+    "init_params",
+    "item_values",
+    "layer_names",
+    "make_network",
+    "mask_logits",
+    "modulate",
+    "no_op_actions",
+    "scale_items",
+    "update_observation_stats",
+]

@@ -1,0 +1,146 @@
+"""What the grid network sees (docs/spec.md §3.6): the thesis' preference planes, the ways the
+preference can also enter (``PREFERENCE_INPUTS``: a plane of item values, item planes scaled by
+``w``), the grid re-centred on the agent, and the actions that would leave the agent in place.
+
+Every function is a fixed transform of the observation ``obs (..., H, W, C)`` (no parameters),
+so it is tested against the environment directly (tests/test_preference_input.py).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gpbppo.envs.gathering.env import DIRECTIONS
+
+
+def augment(obs: jax.Array, preference: jax.Array) -> jax.Array:
+    """The thesis' state augmentation: append ``K`` constant planes holding ``w_i``.
+
+    ``obs (..., H, W, C)``, ``preference (..., K)`` -> ``(..., H, W, C + K)``.
+    """
+    planes = jnp.broadcast_to(
+        preference[..., None, None, :], (*obs.shape[:-1], preference.shape[-1])
+    )
+    return jnp.concatenate([obs, planes.astype(obs.dtype)], axis=-1)
+
+
+PLANES, WEIGHTED, SCALED, FILM = "planes", "weighted", "scaled", "film"
+PREFERENCE_INPUTS = (PLANES, WEIGHTED, SCALED, FILM)
+
+
+def check_preference_input(value: str, name: str = "preference_input") -> str:
+    """``value`` if it is one of ``PREFERENCE_INPUTS``, else ``ValueError`` listing them."""
+    if value not in PREFERENCE_INPUTS:
+        raise ValueError(f"{name} must be one of {', '.join(PREFERENCE_INPUTS)}, got {value!r}")
+    return value
+
+
+def item_values(
+    obs: jax.Array, preference: jax.Array, item_channels: tuple[int, int] | None
+) -> jax.Array:
+    """One plane ``(..., H, W, 1)``: the scalarised value ``sum_k w_k items_k`` of the item in
+    each cell, from the item planes ``obs[..., first:stop]`` (one per objective).
+
+    Why: at preference ``w`` the scalarised task depends on the items only through these
+    values (collecting an item of objective ``k`` yields ``e_k``, worth ``w_k``), so the plane
+    shows the policy directly what each cell is worth, which the constant planes leave the
+    convolutions to compute by multiplying two inputs (something ReLU layers do poorly)."""
+    if item_channels is None:
+        raise ValueError('preference_input "weighted" needs the observation\'s item planes')
+    first, stop = item_channels
+    items = obs[..., first:stop]
+    weights = preference[..., None, None, :].astype(items.dtype)
+    return (items * weights).sum(-1, keepdims=True)
+
+
+def scale_items(
+    obs: jax.Array, preference: jax.Array, item_channels: tuple[int, int] | None
+) -> jax.Array:
+    """``obs (..., H, W, C)`` with each item plane ``obs[..., first + k]`` multiplied by ``w_k``
+    (``preference (..., K)``); the other planes unchanged.
+
+    Why: on the gathering grids an item never blocks a route (a collect steps into its cell),
+    so at ``w`` the scalarised task sees the items only through their values ``w_k``; the raw
+    planes also show every item as worth collecting, a "collect what is near" shortcut that a
+    policy learns first (docs/results/ablation: at [1, 0] the policy collects about four of
+    the six worthless items). Scaled, an objective of weight 0 is not seen at all, and at any
+    other ``w`` each plane still tells its objective apart for the vector critic."""
+    if item_channels is None:
+        raise ValueError('preference_input "scaled" needs the observation\'s item planes')
+    first, stop = item_channels
+    weights = preference[..., None, None, :].astype(obs.dtype)
+    return jnp.concatenate(
+        [obs[..., :first], obs[..., first:stop] * weights, obs[..., stop:]], axis=-1
+    )
+
+
+def egocentric_view(obs: jax.Array, agent_channel: int | None) -> jax.Array:
+    """The grid re-centred on the agent: ``obs (..., H, W, C)`` -> ``(..., 2H - 1, 2W - 1, C)``
+    with the agent's cell at the centre ``(H - 1, W - 1)`` and every cell of the grid at its
+    offset from the agent; cells beyond the border are 0 in every plane (so their "free"
+    plane reads as a wall). The agent's cell is the one-hot plane ``obs[..., agent_channel]``.
+
+    Why: seen as it is, the grid makes the policy learn "an item up and to the left" once per
+    agent position (the dense layer after the convolutions ties each feature to a cell); seen
+    from the agent it is one pattern, wherever the agent stands. Every cell stays in view.
+
+    The shift is two contractions with one-hot shift matrices, no gather: ``rows[b, i, h]``
+    is 1 where row ``h`` of the grid lands on row ``i`` of the view for example ``b``.
+    """
+    if agent_channel is None:
+        raise ValueError("egocentric needs the observation's agent plane (a gathering grid)")
+    height, width = obs.shape[-3], obs.shape[-2]
+    agent = obs[..., agent_channel]  # (..., H, W) one-hot
+
+    def shifts(n: int) -> np.ndarray:
+        """``(n, 2n - 1, n)``: ``[p, i, h] = 1`` iff grid index ``h`` is view index ``i`` when
+        the agent stands at ``p`` (``h = i + p - (n - 1)``)."""
+        p, i, h = np.ogrid[:n, : 2 * n - 1, :n]
+        return (h == i + p - (n - 1)).astype(np.float32)
+
+    rows = jnp.einsum("...p,pih->...ih", agent.sum(-1), shifts(height).astype(obs.dtype))
+    cols = jnp.einsum("...q,qjw->...jw", agent.sum(-2), shifts(width).astype(obs.dtype))
+    return jnp.einsum("...ih,...hwc,...jw->...ijc", rows, obs, cols)
+
+
+def no_op_actions(
+    obs: jax.Array, free_channel: int | None, agent_channel: int | None, item_channels
+) -> jax.Array:
+    """Which of the gathering grids' 8 actions would leave the agent where it is: ``obs (...,
+    H, W, C)`` -> ``(..., 8)`` bool. Moves 0-3 (up, down, left, right) go nowhere into a wall,
+    the border or an item; collects 4-7 towards the same directions go nowhere unless an item
+    is there (``GatheringEnv.step``). So in each direction exactly one of the two moves the
+    agent, or neither (a wall or the border).
+
+    Each neighbour of the agent's cell is read as ``sum_{h, w} agent[h, w] x[h + dr, w + dc]``
+    over the planes padded by one cell of zeros (beyond the border: no free cell, no item).
+    """
+    if free_channel is None or agent_channel is None or item_channels is None:
+        raise ValueError("mask_no_ops needs the gathering grids' free, agent and item planes")
+    height, width = obs.shape[-3], obs.shape[-2]
+    agent = obs[..., agent_channel]
+    first, stop = item_channels
+    item = (obs[..., first:stop].sum(-1) > 0).astype(obs.dtype)
+    free = obs[..., free_channel]
+    pad = [(0, 0)] * (obs.ndim - 3) + [(1, 1), (1, 1)]
+    free, item = jnp.pad(free, pad), jnp.pad(item, pad)
+
+    def neighbour(plane: jax.Array, dr: int, dc: int) -> jax.Array:
+        shifted = plane[..., 1 + dr : 1 + dr + height, 1 + dc : 1 + dc + width]
+        return (agent * shifted).sum((-2, -1)) > 0
+
+    offsets = [(int(dr), int(dc)) for dr, dc in np.asarray(DIRECTIONS)]  # the env's own moves
+    has_item = jnp.stack([neighbour(item, dr, dc) for dr, dc in offsets], -1)
+    is_free = jnp.stack([neighbour(free, dr, dc) for dr, dc in offsets], -1)
+    return jnp.concatenate([~is_free | has_item, ~has_item], -1)
+
+
+def mask_logits(logits: jax.Array, masked: jax.Array) -> jax.Array:
+    """``logits (..., A)`` with the ``masked (..., A)`` actions at a large negative value, so
+    their probability is exactly 0 in float32 (a finite value, not -inf: the entropy's
+    ``p log p`` stays 0 rather than NaN). Where every action is masked (an agent walled in on
+    all four sides) the logits are left as they are."""
+    masked = masked & ~masked.all(-1, keepdims=True)
+    return jnp.where(masked, jnp.asarray(-1e9, logits.dtype), logits)
