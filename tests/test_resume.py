@@ -239,3 +239,27 @@ def test_a_stack_of_runs_killed_part_way_resumes_from_its_checkpoints(tmp_path, 
         for name in a:
             np.testing.assert_array_equal(a[name], b[name], err_msg=name)
         assert metrics_without_timing(done) == metrics_without_timing(part)
+
+
+def test_each_run_of_a_stack_is_a_run_directory_that_train_resumes(tmp_path):
+    """``train_seeds`` writes each run's ``run.json`` (its seed and the step reached), as
+    ``train`` does, so ``train --resume`` continues a sweep's run: finished, it trains nothing
+    and returns the same policy."""
+    from gpbppo import training
+    from gpbppo.ppo.train import PPO
+
+    config, seeds = PPOConfig(**TINY), [3, 4]
+    outs = [tmp_path / str(s) for s in seeds]
+    policies = training.train_seeds(config, seeds, outs, chunk_updates=8, progress=False)
+    for seed, out in zip(seeds, outs, strict=True):
+        meta = json.loads((out / "run.json").read_text())
+        assert meta["seed"] == seed
+        assert meta["step"] == config.num_updates * config.batch_size
+    before = final_arrays(outs[0])
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(PPO, "run", lambda *a, **k: pytest.fail("a finished run trained again"))
+        resumed = train(None, out=outs[0], resume=True, progress=False)
+    np.testing.assert_array_equal(
+        jax.tree.leaves(resumed.params)[0], jax.tree.leaves(policies[0].params)[0]
+    )
+    assert final_arrays(outs[0]).keys() == before.keys()

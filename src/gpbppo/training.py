@@ -607,6 +607,9 @@ def _train_stacked_locked(
                     with open(run_dir / METRICS_FILE, mode) as handle:
                         handle.writelines(json.dumps(row) + "\n" for row in rows)
                     save_run_checkpoint(run_dir, configs[i], seeds[i], runner, keep)
+                    # as `_train`'s: a run of a stack is a run directory like any other, which
+                    # `train --resume` continues and run.json describes
+                    _write_run_file(run_dir, configs[i], seeds[i], done + n)
                 done += n
                 bar.update(n * ppo.config.batch_size * len(outs))
     return [load_policy(out) for out in outs]
