@@ -31,7 +31,7 @@ from gpbppo.policy import policy_from_params
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
 
-C_UP, C_RIGHT, RIGHT = 4, 7, 3
+DOWN, RIGHT, C_UP, C_DOWN, C_RIGHT = 1, 3, 4, 5, 7  # the environment's actions
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -217,6 +217,27 @@ def test_a_blocking_item_of_no_value_is_collected_to_pass():
         assert brute_force(env, params, agent, items, horizon, score) == expected
     np.testing.assert_array_equal(plans.objective_counts[0], [1, 1])  # the blocker went too
     np.testing.assert_array_equal(plans.actions[0, :3], [C_RIGHT, RIGHT, C_RIGHT])
+
+
+def test_the_walk_goes_around_an_item_of_no_value_where_a_shortest_path_does():
+    walls, agent, items = parse_layout(
+        """
+        A.
+        2.
+        .1
+        """
+    )
+    env, params = tiny_env(walls, 2)
+    plans = solve(env, params, agent, items, 3, {"preferences": [1.0, 0.0]})
+    assert plans.returns[0] == 1.0
+    # down first would enter the 2 (worth nothing here) on a path of the same length
+    np.testing.assert_array_equal(plans.actions[0, :3], [RIGHT, DOWN, C_DOWN])
+    np.testing.assert_array_equal(plans.objective_counts[0], [1, 0])
+    total, counts = replay(env, params, agent, items, plans.actions[0], {"preferences": [1, 0]})
+    assert total == 1.0 and list(counts) == [1, 0]
+    # where the 2 is worth something it is just another cell of a shortest path
+    plans = solve(env, params, agent, items, 3, {"preferences": [0.5, 0.5]})
+    assert plans.returns[0] == 1.0
 
 
 def test_walled_off_items_are_out_of_reach():

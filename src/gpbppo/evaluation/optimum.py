@@ -174,17 +174,41 @@ def region_weights(
     return padded[np.broadcast_to(region_map, items.shape), items]
 
 
-def _step_towards(walls: np.ndarray, dist: np.ndarray, pos: int, target: int) -> tuple[int, int]:
-    """The first direction (0-3) whose neighbour of cell ``pos`` is one step nearer ``target``
-    along a shortest path, and that neighbour's cell."""
+def _neighbours(walls: np.ndarray) -> np.ndarray:
+    """``(H*W, 4)``: the cell one step from each cell in each direction of ``_OFFSETS`` (the
+    environment's moves 0-3), or -1 where that is a wall or beyond the border."""
     height, width = walls.shape
-    row, col = divmod(pos, width)
+    rows, cols = np.divmod(np.arange(height * width), width)
+    out = np.full((height * width, len(_OFFSETS)), -1, np.int64)
     for direction, (dr, dc) in enumerate(_OFFSETS):
-        r, c = row + dr, col + dc
-        inside = 0 <= r < height and 0 <= c < width
-        if inside and not walls[r, c] and dist[r * width + c, target] == dist[pos, target] - 1:
-            return direction, r * width + c
-    raise AssertionError(f"no shortest-path step from cell {pos} towards cell {target}")
+        r, c = rows + dr, cols + dc
+        inside = (r >= 0) & (r < height) & (c >= 0) & (c < width)
+        cell = np.where(inside, r * width + c, 0)
+        out[:, direction] = np.where(inside & ~walls.reshape(-1)[cell], cell, -1)
+    return out
+
+
+_OUT_OF_REACH = 1 << 40  # a count of cells no path reaches
+
+
+def _least_waste_to(
+    neighbours: np.ndarray, dist: np.ndarray, target: int, waste: np.ndarray
+) -> np.ndarray:
+    """``(H*W,)``: over the shortest paths from each cell to ``target``, the fewest cells of
+    ``waste`` (bool ``(H*W,)``) entered on the way (``target`` counted, the cell itself not);
+    a large number where ``target`` is out of reach. Layer by layer of the distance to it."""
+    to_target = dist[:, target]
+    least = np.full(len(to_target), _OUT_OF_REACH, np.int64)
+    least[target] = 0
+    step_cost = waste.astype(np.int64)
+    valid = neighbours >= 0
+    safe = np.where(valid, neighbours, 0)
+    for layer in range(1, int(to_target.max(initial=0)) + 1):
+        cells = np.flatnonzero(to_target == layer)
+        nearer = valid[cells] & (to_target[safe[cells]] == layer - 1)
+        through = step_cost[safe[cells]] + least[safe[cells]]
+        least[cells] = np.where(nearer, through, _OUT_OF_REACH).min(axis=1)
+    return least
 
 
 def _walk(
@@ -192,20 +216,36 @@ def _walk(
     dist: np.ndarray,
     start: int,
     items: np.ndarray,
+    weights: np.ndarray,
     targets: list[int],
     counts: np.ndarray,
     max_steps: int,
 ) -> tuple[list[int], list[int]]:
     """Actions that visit the cells ``targets`` in order along shortest paths, cut after
     ``max_steps``, and the item cells they collect. ``items`` (flat ``(H*W,)``) is copied;
-    ``counts (K,)`` counts the items collected on the way."""
+    ``counts (K,)`` counts the items collected on the way.
+
+    Of the shortest paths of each leg, the walk takes one that enters the fewest items of no
+    value (``weights (H*W,)`` 0; ties: the first direction of ``_OFFSETS``): collecting them
+    costs nothing, so an optimal plan is indifferent to them; its count of them is then the
+    fewest its order's legs need, one leg at a time (the reference for a policy's
+    off-preference items; another optimal order may need fewer)."""
     items = items.copy()
+    neighbours = _neighbours(walls)
+    no_waste = np.zeros(len(items), np.int64)
     pos, actions, collected = start, [], []
     for target in targets:
+        if pos == target:
+            continue
+        waste = (items > 0) & (weights <= 0)
+        # only a leg with an item of no value on one of its shortest paths needs the count
+        # (most legs have none: the walk is then the first-direction one, and as fast)
+        on_path = waste & (dist[pos] >= 0) & (dist[pos] + dist[:, target] == dist[pos, target])
+        least = _least_waste_to(neighbours, dist, target, waste) if on_path.any() else no_waste
         while pos != target:
             if len(actions) == max_steps:
                 return actions, collected
-            direction, pos = _step_towards(walls, dist, pos, target)
+            direction, pos = _step_towards(neighbours, dist, pos, target, least, items, weights)
             if items[pos] > 0:  # a collect enters the item's cell; a move would be blocked
                 counts[items[pos] - 1] += 1
                 collected.append(pos)
@@ -213,6 +253,31 @@ def _walk(
                 direction += 4
             actions.append(direction)
     return actions, collected
+
+
+def _step_towards(
+    neighbours: np.ndarray,
+    dist: np.ndarray,
+    pos: int,
+    target: int,
+    least: np.ndarray,
+    items: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[int, int]:
+    """The direction (0-3) from cell ``pos`` one step nearer ``target`` along a shortest path
+    that enters the fewest items of no value (``least``: ``_least_waste_to``), and its cell.
+    ``least`` was computed at the leg's start; the items this leg collects are off its path's
+    remaining cells, so it stays exact."""
+    best, choice = None, None
+    for direction, cell in enumerate(neighbours[pos]):
+        if cell < 0 or dist[cell, target] != dist[pos, target] - 1:
+            continue
+        cost = int(items[cell] > 0 and weights[cell] <= 0) + int(least[cell])
+        if best is None or cost < best:
+            best, choice = cost, (direction, int(cell))
+    if choice is None:
+        raise AssertionError(f"no shortest-path step from cell {pos} towards cell {target}")
+    return choice
 
 
 def optimal_plans(
@@ -330,7 +395,14 @@ def optimal_plans(
     num_steps = np.zeros(num_layouts, np.int32)
     for e in range(num_layouts):
         plan, collected = _walk(
-            walls, dist, int(start[e]), flat_items[e], orders[e], counts[e], horizon
+            walls,
+            dist,
+            int(start[e]),
+            flat_items[e],
+            flat_weights[e],
+            orders[e],
+            counts[e],
+            horizon,
         )
         actions[e, : len(plan)] = plan
         num_steps[e] = len(plan)
