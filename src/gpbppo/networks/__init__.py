@@ -9,10 +9,8 @@
   FiLM and the heads both networks share.
 
 Imports flow ``layers``, ``grid_inputs`` -> ``actor_critic``; the names below are the public
-interface (``from gpbppo.networks import make_network``).
-
-Shapes: ``obs (..., H, W, C)`` (or ``(..., D)`` for the MLP), ``preference (..., K)`` ->
-``logits (..., A)``, ``values (..., K)``.
+interface (``from gpbppo.networks import make_network``); each module's docstring gives its
+shapes.
 """
 
 from gpbppo.networks.actor_critic import (
