@@ -92,6 +92,13 @@ def test_the_report_compares_each_arm_with_the_baseline_by_welch(tmp_path):
     assert [r["arm"] for r in rows] == list(ARMS) and rows[1]["seeds"] == 3
 
 
+def test_each_note_is_a_paragraph_under_the_title(tmp_path):
+    path = write_sweep_report(
+        [_write_sweep(tmp_path / "s", ARMS)], tmp_path / "r", title="T", notes=["one.", "two."]
+    )
+    assert path.read_text().startswith("# T\n\none.\n\ntwo.\n\n")
+
+
 def test_versus_compares_an_arm_with_its_own_baseline(tmp_path, capsys):
     """``--versus ARM BASELINE``: an arm that changes one thing of another arm is compared
     with that arm, the rest with ``--baseline``; each row names its baseline, Holm adjusts

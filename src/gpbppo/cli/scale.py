@@ -247,5 +247,5 @@ def add_parser(sub) -> None:
         help="compare ARM with BASELINE instead of --baseline (an arm that changes one thing "
         "of another arm; repeatable)",
     )
-    r.add_argument("--note", action="append", help="a line under the title (repeatable)")
+    r.add_argument("--note", action="append", help="a paragraph under the title (repeatable)")
     r.set_defaults(func=cmd_sweep_report)

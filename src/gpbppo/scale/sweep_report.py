@@ -235,8 +235,8 @@ def write_sweep_report(
     figure = plots.plot_arms(arms_csv, out / "figures" / "fraction_by_preference.png")
 
     lines = [f"# {title}", ""]
-    if notes:
-        lines += [*notes, ""]
+    for note in notes or ():  # each its own paragraph (consecutive lines would run together)
+        lines += [note, ""]
     lines += [
         "Paired fraction of the exact optimum of the episodes played (%), mean over seeds ± the "
         f"half-width of its {CONFIDENCE:.0%} t interval over seeds; *0-weight items*: items "
