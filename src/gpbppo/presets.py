@@ -46,7 +46,8 @@ PRESETS: dict[str, Preset] = {
         # the paired optimum against the thesis' planes' 86.5 +- 6.6%; the grid seen from the
         # agent on top of it 95.7 +- 0.7% (worst preference 94.8 +- 0.5% against 89.0 +-
         # 0.2%); masking the actions that leave the agent in place on top of that 96.3 +- 0.1%
-        # (worst preference 95.6 +- 0.3%, +0.8 points, Holm p 0.04). The time-to-go plane
+        # (worst preference 95.6 +- 0.3%, +0.8 points, Holm p 0.05); gamma 0.98 on top of
+        # that lifts the corners but not the worst preference (-0.4). The time-to-go plane
         # removes the greedy policy's endless loops (without time a deterministic no-op is
         # absorbing) and lifts the return at 1e6 steps; lr 1e-3 is the rate every arm of that
         # study trained with. The egocentric view costs about a third of the training speed
