@@ -212,7 +212,7 @@ def _least_waste_to(
 
 
 def _walk(
-    walls: np.ndarray,
+    neighbours: np.ndarray,
     dist: np.ndarray,
     start: int,
     items: np.ndarray,
@@ -222,7 +222,8 @@ def _walk(
     max_steps: int,
 ) -> tuple[list[int], list[int]]:
     """Actions that visit the cells ``targets`` in order along shortest paths, cut after
-    ``max_steps``, and the item cells they collect. ``items`` (flat ``(H*W,)``) is copied;
+    ``max_steps``, and the item cells they collect. ``neighbours``: ``_neighbours(walls)``;
+    ``items`` (flat ``(H*W,)``) is copied;
     ``counts (K,)`` counts the items collected on the way.
 
     Of the shortest paths of each leg, the walk takes one that enters the fewest items of no
@@ -231,7 +232,6 @@ def _walk(
     fewest its order's legs need, one leg at a time (the reference for a policy's
     off-preference items; another optimal order may need fewer)."""
     items = items.copy()
-    neighbours = _neighbours(walls)
     no_waste = np.zeros(len(items), np.int64)
     pos, actions, collected = start, [], []
     for target in targets:
@@ -240,7 +240,8 @@ def _walk(
         waste = (items > 0) & (weights <= 0)
         # only a leg with an item of no value on one of its shortest paths needs the count
         # (most legs have none: the walk is then the first-direction one, and as fast)
-        on_path = waste & (dist[pos] >= 0) & (dist[pos] + dist[:, target] == dist[pos, target])
+        via = dist[pos] + dist[:, target]
+        on_path = waste & (dist[pos] >= 0) & (dist[:, target] >= 0) & (via == dist[pos, target])
         least = _least_waste_to(neighbours, dist, target, waste) if on_path.any() else no_waste
         while pos != target:
             if len(actions) == max_steps:
@@ -393,9 +394,10 @@ def optimal_plans(
     counts = np.zeros((num_layouts, num_objectives), np.int32)
     actions = np.full((num_layouts, horizon), -1, np.int32)
     num_steps = np.zeros(num_layouts, np.int32)
+    neighbours = _neighbours(walls)
     for e in range(num_layouts):
         plan, collected = _walk(
-            walls,
+            neighbours,
             dist,
             int(start[e]),
             flat_items[e],
