@@ -1,6 +1,6 @@
 """How the preference enters the grid network (``PPOConfig.preference_input``): the thesis'
 constant planes, a plane of item values, or FiLM; and how the network sees the grid
-(``PPOConfig.egocentric``)."""
+(``PPOConfig.egocentric``, ``PPOConfig.space_to_depth``)."""
 
 import dataclasses
 
@@ -19,6 +19,7 @@ from gpbppo.networks import (
     mask_logits,
     no_op_actions,
     scale_items,
+    space_to_depth,
 )
 from gpbppo.ppo import PPOConfig
 
@@ -155,6 +156,50 @@ def test_egocentric_network_convolves_the_larger_view_and_needs_an_agent_plane()
         make_network(PPOConfig(env_id="deep-sea-treasure-v0", egocentric=True), dst)
 
 
+def test_space_to_depth_moves_every_cell_into_the_channels_of_its_block():
+    x = np.random.default_rng(0).normal(size=(2, 15, 13, 3)).astype(np.float32)
+    folded = np.asarray(space_to_depth(jnp.asarray(x), 2))
+    assert folded.shape == (2, 8, 7, 12)
+    padded = np.zeros((2, 16, 14, 3), np.float32)  # zero cells at the bottom and the right
+    padded[:, :15, :13] = x
+    for i, j, dy, dx in np.ndindex(8, 7, 2, 2):
+        channels = slice((dy * 2 + dx) * 3, (dy * 2 + dx + 1) * 3)
+        np.testing.assert_array_equal(folded[:, i, j, channels], padded[:, 2 * i + dy, 2 * j + dx])
+    np.testing.assert_array_equal(space_to_depth(jnp.asarray(x), 1), x)
+    with pytest.raises(ValueError, match="block must be >= 1"):
+        space_to_depth(jnp.asarray(x), 0)
+    with pytest.raises(ValueError, match="space_to_depth must be a positive integer"):
+        PPOConfig(space_to_depth=0).validate()
+
+
+def test_folded_network_convolves_a_quarter_of_the_view_with_every_cell_as_input():
+    env, params = make("gather-2obj")
+    config = PPOConfig(egocentric=True, space_to_depth=2, preference_input="weighted", **SMALL)
+    network = make_network(config, env)
+    variables = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    layers = variables["params"]
+    channels = env.observation_shape[-1]
+    # the grid's planes and the value plane folded 2 x 2, the K constant planes once
+    assert layers["Conv3x3_0"]["kernel"].shape[2] == 4 * (channels + 1) + env.num_objectives
+    trunk = layers[layer_names(network)["trunk"]]["kernel"]
+    assert trunk.shape[0] == 8 * 8 * SMALL["conv_features"][-1]  # ceil(15 / 2)^2 F
+    w = jnp.array([[0.5, 0.5]])
+    # nothing is lost: an item moved to the other cell of its 2 x 2 block changes the output
+    # (pooling the block would not); on the grid as it is, so the blocks are the grid's
+    network = make_network(dataclasses.replace(config, egocentric=False), env)
+    variables = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    obs, _ = env.reset(jax.random.PRNGKey(3), params)
+    first, stop = env.item_channels
+    empty = obs.at[..., first:stop].set(0.0)
+    open_cells = np.asarray(empty[..., env.free_channel] - empty[..., env.agent_channel]) == 1
+    row, col = next((r, c) for r, c in np.argwhere(open_cells[:, ::2] & open_cells[:, 1::2]))
+    outputs = [
+        network.apply(variables, empty.at[row, 2 * col + dx, first].set(1.0)[None], w)[1]
+        for dx in (0, 1)
+    ]
+    assert not np.allclose(outputs[0], outputs[1])
+
+
 @pytest.mark.parametrize("env_id", ["gather-2obj", "gather-3obj"])
 def test_no_op_actions_are_exactly_those_the_environment_leaves_in_place(env_id):
     """Over random layouts with walls and states after random actions, an action is masked
@@ -203,6 +248,7 @@ def test_masked_network_never_samples_a_no_op_and_needs_a_gathering_grid():
         ("preference_input", "film"),
         ("egocentric", True),
         ("mask_no_ops", True),
+        ("space_to_depth", 2),
     ],
 )
 def test_each_input_trains_and_reloads(field, tmp_path):

@@ -38,6 +38,7 @@ from gpbppo.networks.grid_inputs import (
     mask_logits,
     no_op_actions,
     scale_items,
+    space_to_depth,
 )
 from gpbppo.networks.layers import Conv3x3, conv3x3, dense, heads, modulate
 
@@ -68,5 +69,6 @@ __all__ = [
     "modulate",
     "no_op_actions",
     "scale_items",
+    "space_to_depth",
     "update_observation_stats",
 ]

@@ -30,6 +30,7 @@ from gpbppo.networks.grid_inputs import (
     mask_logits,
     no_op_actions,
     scale_items,
+    space_to_depth,
 )
 from gpbppo.networks.layers import Conv3x3, dense, heads, modulate
 
@@ -66,6 +67,9 @@ class ActorCritic(nn.Module):
             (``no_op_actions``; needs ``free_channel``, ``agent_channel`` and
             ``item_channels``).
         free_channel: the observation's free plane (``GatheringEnv.free_channel``).
+        space_to_depth: ``b``: each ``b x b`` patch of the (re-centred) grid folded into the
+            channels before the trunk (``grid_inputs.space_to_depth``), so the convolutions
+            and the dense trunk see ``b * b`` times fewer cells; 1 (the thesis): none.
     """
 
     num_actions: int
@@ -80,6 +84,7 @@ class ActorCritic(nn.Module):
     agent_channel: int | None = None
     mask_no_ops: bool = False
     free_channel: int | None = None
+    space_to_depth: int = 1
 
     @nn.compact
     def __call__(self, obs: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -95,9 +100,10 @@ class ActorCritic(nn.Module):
             values_plane = item_values(obs, preference, self.item_channels)
         if preference_input == SCALED:
             obs = scale_items(obs, preference, self.item_channels)
-        x = augment(obs, preference)
+        # the cells fold before the constant planes join, which need no copy per folded cell
+        x = augment(space_to_depth(obs, self.space_to_depth), preference)
         if values_plane is not None:
-            x = jnp.concatenate([x, values_plane], -1)
+            x = jnp.concatenate([x, space_to_depth(values_plane, self.space_to_depth)], -1)
         x = x.reshape(-1, *x.shape[-3:])
         w = preference.reshape(-1, preference.shape[-1])
         film = self.preference_input == FILM
@@ -334,4 +340,5 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
         agent_channel=getattr(env, "agent_channel", None),
         mask_no_ops=config.mask_no_ops,
         free_channel=getattr(env, "free_channel", None),
+        space_to_depth=config.space_to_depth,
     )

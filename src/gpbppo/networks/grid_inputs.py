@@ -1,6 +1,7 @@
 """What the grid network sees (docs/spec.md §3.6): the thesis' preference planes, the ways the
 preference can also enter (``PREFERENCE_INPUTS``: a plane of item values, item planes scaled by
-``w``), the grid re-centred on the agent, and the actions that would leave the agent in place.
+``w``), the grid re-centred on the agent, its cells folded into channels, and the actions that
+would leave the agent in place.
 
 Every function is a fixed transform of the observation ``obs (..., H, W, C)`` (no parameters),
 so it is tested against the environment directly (tests/test_preference_input.py).
@@ -103,6 +104,29 @@ def egocentric_view(obs: jax.Array, agent_channel: int | None) -> jax.Array:
     rows = jnp.einsum("...p,pih->...ih", agent.sum(-1), shifts(height).astype(obs.dtype))
     cols = jnp.einsum("...q,qjw->...jw", agent.sum(-2), shifts(width).astype(obs.dtype))
     return jnp.einsum("...ih,...hwc,...jw->...ijc", rows, obs, cols)
+
+
+def space_to_depth(x: jax.Array, block: int) -> jax.Array:
+    """Fold each ``block x block`` patch of cells into the channels: ``x (..., H, W, C)`` ->
+    ``(..., ceil(H / b), ceil(W / b), b * b * C)``, the grid first padded with zero cells at
+    its bottom and right to a multiple of ``b`` (TensorFlow's ``space_to_depth`` layout:
+    channel ``(dy * b + dx) * C + c`` holds cell ``(b i + dy, b j + dx)``'s plane ``c``).
+
+    Why: a lossless rearrangement (every cell's every plane is still an input) that divides
+    the cells the trunk convolves by ``b * b``; the egocentric view's ``(2H - 1, 2W - 1)`` grid
+    made training about 3.7x slower than the grid as it is (``benchmarks/train_throughput.py``),
+    and at ``b = 2`` it is back to about the grid's own size. ``block = 1``: ``x`` unchanged."""
+    if block < 1:
+        raise ValueError(f"space_to_depth's block must be >= 1, got {block}")
+    if block == 1:
+        return x
+    height, width, channels = x.shape[-3:]
+    pad_h, pad_w = -height % block, -width % block
+    x = jnp.pad(x, [(0, 0)] * (x.ndim - 3) + [(0, pad_h), (0, pad_w), (0, 0)])
+    rows, cols = (height + pad_h) // block, (width + pad_w) // block
+    x = x.reshape(*x.shape[:-3], rows, block, cols, block, channels)
+    x = jnp.moveaxis(x, -4, -3)  # (..., rows, cols, dy, dx, C)
+    return x.reshape(*x.shape[:-3], block * block * channels)
 
 
 def no_op_actions(

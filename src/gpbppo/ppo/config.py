@@ -24,6 +24,7 @@ POSITIVE_INTS = (
     "resample_every",
     "trunk_features",
     "head_features",
+    "space_to_depth",
 )
 
 
@@ -107,6 +108,10 @@ class PPOConfig:
     the border or an item; a collect towards a cell without an item) get probability 0, read
     from the observation (``networks.no_op_actions``). No optimal plan takes one, so the
     optimum is unchanged. The thesis samples all 8 actions."""
+    space_to_depth: int = 1
+    """Grid observations: fold each b x b patch of cells (of the egocentric view where that is
+    on) into the channels before the conv trunk (``networks.space_to_depth``): a lossless
+    rearrangement that divides the cells the trunk convolves by b * b. 1: the thesis' trunk."""
     conv_features: tuple[int, ...] = (32, 32)
     """Channels of each 3x3 conv layer of the grid trunk (gathering environments)."""
     trunk_features: int = 128
