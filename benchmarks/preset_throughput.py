@@ -1,0 +1,80 @@
+"""Training throughput of the presets' networks: env steps/s of GPB PPO with the thesis' network,
+the ``aligned`` preset's, and ``aligned`` with its egocentric view folded 2 x 2 into the
+channels (``space_to_depth=2``) or without the egocentric view, each with its ratio to
+``aligned`` in the same invocation, and XLA's FLOPs per training step.
+
+Usage: python benchmarks/preset_throughput.py [--env gather-2obj gather-3obj] [--updates 8]
+           [--repeats 3]
+
+Why: the egocentric view convolves a (2H - 1, 2W - 1) grid, so ``aligned`` trains several times
+slower than the thesis' network; folding the view's cells into channels is lossless and
+divides the cells the trunk sees by four. Each figure is the best of ``--repeats`` timed calls
+of ``--updates`` updates, compilation excluded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+from common import best_time, load_average, machine, training_flops_per_step
+
+from gpbppo.ppo import PPO, PPOConfig
+
+# name -> (preset, changes over it)
+VARIANTS = {
+    "thesis": ("thesis", {}),
+    "aligned": ("aligned", {}),
+    "aligned, space_to_depth=2": ("aligned", {"space_to_depth": 2}),
+    "aligned, egocentric off": ("aligned", {"egocentric": False}),
+}
+
+
+def throughput(config: PPOConfig, updates: int, repeats: int) -> tuple[float, float, float]:
+    """``(steps/s, seconds of the first call incl. compile, FLOPs per step)``."""
+    ppo = PPO.create(config)
+    state = {"runner": ppo.init(jax.random.PRNGKey(0))}
+
+    def call():
+        state["runner"], _ = ppo.run(state["runner"], updates)
+        jax.block_until_ready(state["runner"].params)
+
+    start = time.perf_counter()
+    call()
+    compile_s = time.perf_counter() - start
+    seconds = best_time(call, repeats)
+    flops = training_flops_per_step(ppo, state["runner"])
+    return updates * config.batch_size / seconds, compile_s, flops
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", nargs="+", default=["gather-2obj", "gather-3obj"])
+    parser.add_argument("--updates", type=int, default=8)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    print(machine())
+    print(f"load before: {load_average()}")
+    for env_id in args.env:
+        rates = {}
+        for name, (preset, changes) in VARIANTS.items():
+            config = PPOConfig.from_preset(preset, env_id=env_id, **changes)
+            sps, compile_s, flops = throughput(config, args.updates, args.repeats)
+            rates[name] = sps
+            print(
+                f"{env_id} {name}: {sps:,.0f} steps/s (first call {compile_s:.1f}s); "
+                f"{flops / 1e6:.1f} MFLOP/step",
+                flush=True,
+            )
+        base = rates["aligned"]
+        print(
+            f"  {env_id} ratio to aligned: "
+            + "; ".join(f"{name} {sps / base:.2f}x" for name, sps in rates.items()),
+            flush=True,
+        )
+    print(f"load after: {load_average()}")
+
+
+if __name__ == "__main__":
+    main()
