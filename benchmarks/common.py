@@ -187,3 +187,24 @@ def training_flops_per_step(ppo, runner) -> float:
     step = _flops(ppo.minibatch_step, (runner.params, runner.opt_state), minibatch)
     per_update = c.num_steps * rollout + values + c.num_epochs * c.num_minibatches * step
     return per_update / c.batch_size
+
+
+def training_throughput(config, updates: int, repeats: int = 3) -> tuple[float, float, float]:
+    """``(steps/s, seconds of the first call incl. compile, FLOPs per step)`` of GPB PPO trained
+    with ``config`` (a ``PPOConfig``): the best of ``repeats`` timed calls of ``updates``
+    updates each, after one untimed call that compiles."""
+    from gpbppo.ppo import PPO
+
+    ppo = PPO.create(config)
+    state = {"runner": ppo.init(jax.random.PRNGKey(0))}
+
+    def call():
+        state["runner"], _ = ppo.run(state["runner"], updates)
+        jax.block_until_ready(state["runner"].params)
+
+    start = time.perf_counter()
+    call()
+    compile_s = time.perf_counter() - start
+    seconds = best_time(call, repeats)
+    flops = training_flops_per_step(ppo, state["runner"])
+    return updates * config.batch_size / seconds, compile_s, flops

@@ -15,12 +15,10 @@ of ``--updates`` updates, compilation excluded.
 from __future__ import annotations
 
 import argparse
-import time
 
-import jax
-from common import best_time, load_average, machine, training_flops_per_step
+from common import load_average, machine, training_throughput
 
-from gpbppo.ppo import PPO, PPOConfig
+from gpbppo.ppo import PPOConfig
 
 # name -> (preset, changes over it)
 VARIANTS = {
@@ -29,23 +27,6 @@ VARIANTS = {
     "aligned, space_to_depth=2": ("aligned", {"space_to_depth": 2}),
     "aligned, egocentric off": ("aligned", {"egocentric": False}),
 }
-
-
-def throughput(config: PPOConfig, updates: int, repeats: int) -> tuple[float, float, float]:
-    """``(steps/s, seconds of the first call incl. compile, FLOPs per step)``."""
-    ppo = PPO.create(config)
-    state = {"runner": ppo.init(jax.random.PRNGKey(0))}
-
-    def call():
-        state["runner"], _ = ppo.run(state["runner"], updates)
-        jax.block_until_ready(state["runner"].params)
-
-    start = time.perf_counter()
-    call()
-    compile_s = time.perf_counter() - start
-    seconds = best_time(call, repeats)
-    flops = training_flops_per_step(ppo, state["runner"])
-    return updates * config.batch_size / seconds, compile_s, flops
 
 
 def main() -> None:
@@ -60,7 +41,7 @@ def main() -> None:
         rates = {}
         for name, (preset, changes) in VARIANTS.items():
             config = PPOConfig.from_preset(preset, env_id=env_id, **changes)
-            sps, compile_s, flops = throughput(config, args.updates, args.repeats)
+            sps, compile_s, flops = training_throughput(config, args.updates, args.repeats)
             rates[name] = sps
             print(
                 f"{env_id} {name}: {sps:,.0f} steps/s (first call {compile_s:.1f}s); "

@@ -17,18 +17,10 @@ targets (>= 2x the fp32 peer, >= 1.3x the autocast peer).
 from __future__ import annotations
 
 import argparse
-import time
 
-import jax
-from common import (
-    best_time,
-    machine,
-    print_peaks,
-    torch_peer,
-    training_flops_per_step,
-)
+from common import machine, print_peaks, torch_peer, training_throughput
 
-from gpbppo.ppo import PPO, PPOConfig
+from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.config import PRECISIONS
 
 # issue 17's targets: training steps/s over the PyTorch peer, fp32 and bf16 autocast
@@ -39,19 +31,7 @@ def jax_throughput(
     env_id: str, updates: int, precision: str = "float32", repeats: int = 3
 ) -> tuple[float, float, float]:
     """``(steps/s, seconds of the first call incl. compile, FLOPs per step)``."""
-    ppo = PPO.create(PPOConfig(env_id=env_id, precision=precision))
-    state = {"runner": ppo.init(jax.random.PRNGKey(0))}
-
-    def call():
-        state["runner"], _ = ppo.run(state["runner"], updates)
-        jax.block_until_ready(state["runner"].params)
-
-    start = time.perf_counter()
-    call()
-    compile_s = time.perf_counter() - start
-    seconds = best_time(call, repeats)
-    flops = training_flops_per_step(ppo, state["runner"])
-    return updates * ppo.config.batch_size / seconds, compile_s, flops
+    return training_throughput(PPOConfig(env_id=env_id, precision=precision), updates, repeats)
 
 
 def ratio_line(label: str, sps: float, peers: dict[str, float]) -> str:
