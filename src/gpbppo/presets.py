@@ -50,8 +50,11 @@ PRESETS: dict[str, Preset] = {
         # that lifts the corners but not the worst preference (-0.4). The time-to-go plane
         # removes the greedy policy's endless loops (without time a deterministic no-op is
         # absorbing) and lifts the return at 1e6 steps; lr 1e-3 is the rate every arm of that
-        # study trained with. The egocentric view costs about a third of the training speed
-        # (a (2H - 1, 2W - 1) grid through the trunk); the mask costs nothing measurable
+        # study trained with. The egocentric view makes training 3.2x slower on gather-2obj
+        # and 5.7x on gather-3obj (a (2H - 1, 2W - 1) grid through the trunk,
+        # benchmarks/preset_throughput.py); folding it 2 x 2 into channels (space_to_depth)
+        # wins back 2.1-2.7x but costs about a point of the optimum at 1e6 steps, so it is
+        # not taken; the mask costs nothing measurable
         {
             "observe_time": True,
             "preference_input": "weighted",
