@@ -277,6 +277,9 @@ def test_eval_compare_prints_the_paired_optimum(trained, tmp_path, capsys):
     assert len(rows) == 10 and all("% of it, items" in line for line in rows)
     header = (tmp_path / "compare.csv").read_text().splitlines()[0].split(",")
     assert {"optimum_mean", "fraction_of_optimum", "fraction_of_optimum_se"} <= set(header)
+    args = ["eval", "compare", str(trained), "--episodes", "4", "--greedy", "--out", str(tmp_path)]
+    assert main(args) == 0
+    assert capsys.readouterr().out.startswith("greedy actions; optimum:")
 
 
 def test_eval_argument_errors(trained, tmp_path, capsys):

@@ -43,6 +43,31 @@ def test_front_k3_has_5151_points(tmp_path):
     assert len(read_csv(tmp_path / "front.csv")) == 5151
 
 
+def test_compare_greedy_plays_every_methods_most_likely_action(gpb2, tmp_path):
+    from gpbppo.evaluation.rollout import evaluate
+    from gpbppo.experiments.report import write_report
+
+    ppo = random_policy(seed=1, preference=SELECTED_PREFERENCES[2][0])
+    results = tmp_path / "results"
+    rows = protocols.compare(gpb2, {ppo.config.preference: ppo}, results, episodes=8, greedy=True)
+    prefs = np.asarray(SELECTED_PREFERENCES[2], np.float32)
+    key = jax.random.PRNGKey(0)
+    greedy = evaluate(gpb2, prefs, 8, key, greedy=True).returns.mean(1)
+    sampled = evaluate(gpb2, prefs, 8, key).returns.mean(1)
+    gpb_rows = [r for r in rows if r["method"] == "gpb"]
+    np.testing.assert_allclose([r["return_mean"] for r in gpb_rows], greedy, rtol=1e-6)
+    assert not np.allclose(greedy, sampled)  # an untrained policy's mode differs from a draw
+    ppo_row = next(r for r in rows if r["method"] == "ppo")
+    ppo_greedy = evaluate(ppo, prefs[:1], 8, key, greedy=True).returns.mean()
+    assert ppo_row["return_mean"] == pytest.approx(float(ppo_greedy), rel=1e-6)
+    assert read_json(results / "compare.json")["greedy"] is True
+    report = write_report(tmp_path, "t", "gather-2obj", []).read_text()
+    assert "Actions: the most likely one (greedy), for every method." in report
+    protocols.compare(gpb2, None, results, episodes=8)
+    report = write_report(tmp_path, "t", "gather-2obj", []).read_text()
+    assert read_json(results / "compare.json")["greedy"] is False and "(greedy)" not in report
+
+
 def test_compare_with_baselines(gpb2, tmp_path):
     baselines = {
         p: random_policy(seed=i + 1, preference=p)

@@ -128,9 +128,12 @@ def run_compare(args: argparse.Namespace, load: Callable, out: Path) -> None:
     from gpbppo.preferences import format_preference
 
     gpb = load(args.run)
-    rows = protocols.compare(gpb, _baselines(args.ppo, gpb), out, args.episodes, args.seed)
+    rows = protocols.compare(
+        gpb, _baselines(args.ppo, gpb), out, args.episodes, args.seed, greedy=args.greedy
+    )
     print(
-        "optimum: the exact optimum of each method's own episodes (docs/spec.md §5.3); "
+        ("greedy actions; " if args.greedy else "")
+        + "optimum: the exact optimum of each method's own episodes (docs/spec.md §5.3); "
         "% of it: paired, ± its standard error"
     )
     for r in rows:
@@ -241,7 +244,10 @@ PROTOCOLS: dict[str, Protocol] = {
         "Pareto front over the 0.01 grid + hypervolume, EU, sparsity", 100, (RUN,), run_front
     ),
     "compare": Protocol(
-        "GPB PPO vs standard PPO at the selected preferences", 1000, (RUN, PPO), run_compare
+        "GPB PPO vs standard PPO at the selected preferences",
+        1000,
+        (RUN, PPO, GREEDY),
+        run_compare,
     ),
     "granularity": Protocol(
         "models trained with different sampling granularities", 100, (MODEL,), run_granularity

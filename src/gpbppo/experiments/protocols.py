@@ -125,9 +125,11 @@ def compare(
     out: Path,
     episodes: int = 1000,
     seed: int = 0,
+    greedy: bool = False,
 ) -> list[dict]:
     """GPB PPO vs standard PPO at the selected preferences: mean ± std of the return, and the
-    paired fraction of the exact optimum of each method's own episodes.
+    paired fraction of the exact optimum of each method's own episodes; actions sampled, or
+    every method's most likely action with ``greedy`` (recorded in compare.json).
 
     ``baselines`` maps a preference tuple to the standard-PPO policy trained for it (optional).
     A standard-PPO run plays the episodes of index 0 (docs/spec.md §4.2), other layouts than
@@ -143,14 +145,14 @@ def compare(
     prefs = np.asarray(SELECTED_PREFERENCES[k], np.float32)
     key = jax.random.PRNGKey(seed)
     rows = []
-    gpb_results = evaluate(gpb, prefs, episodes, key)
+    gpb_results = evaluate(gpb, prefs, episodes, key, greedy=greedy)
     gpb_paired = _paired(gpb, gpb_results, key)
     match = _by_preference(baselines)
     for i, w in enumerate(prefs):
         entries = [("gpb", gpb_results.returns[i], gpb_paired[i])]
         if _key(w) in match:
             ppo = match[_key(w)]
-            ppo_results = evaluate(ppo, w[None], episodes, key)
+            ppo_results = evaluate(ppo, w[None], episodes, key, greedy=greedy)
             entries.append(("ppo", ppo_results.returns[0], _paired(ppo, ppo_results, key)[0]))
         bound = ceiling(gpb.env_id, w)
         for method, returns, paired in entries:
@@ -178,6 +180,7 @@ def compare(
             "env_id": gpb.env_id,
             "episodes": episodes,
             "seed": seed,
+            "greedy": greedy,
             "gpb_checkpoint": _source(gpb),
             "ppo_checkpoints": {str(list(p)): _source(pol) for p, pol in (baselines or {}).items()},
             "optimum": "the exact optimum of each method's own episodes (docs/spec.md §5.3); "

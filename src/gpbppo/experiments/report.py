@@ -108,9 +108,11 @@ def _front_section(results: Path, figures: Path, rel) -> list[str]:
 
 def _compare_section(results: Path, figures: Path, rel, env_id: str) -> list[str]:
     path = plots.plot_compare(results / "compare.csv", figures)
+    greedy = read_json(results / "compare.json").get("greedy", False)
     return [
         "## GPB PPO vs standard PPO at the selected preferences (thesis Table 5.3 / 5.10)",
         "",
+        *(["Actions: the most likely one (greedy), for every method.", ""] if greedy else []),
         *compare_table(results, env_id),
         "",
         f"![compare]({rel(path)})",
@@ -288,7 +290,7 @@ def write_report(out: Path, title: str, env_id: str, notes: list[str]) -> Path:
         f"- gpbppo {__version__}, {time.strftime('%Y-%m-%d')}, machine: {machine()}",
         *[f"- {n}" for n in notes],
         "- Returns are undiscounted sums of `w . r_t`, mean ± std over episodes, actions "
-        "sampled from the policy. The optimum is the exact optimum of the episodes played "
+        "sampled from the policy unless a section says greedy. The optimum is the exact optimum of the episodes played "
         "(docs/spec.md §5.3); the ceiling, where a table shows it, that of §5.2.",
         "",
     ]
