@@ -290,8 +290,9 @@ def write_report(out: Path, title: str, env_id: str, notes: list[str]) -> Path:
         f"- gpbppo {__version__}, {time.strftime('%Y-%m-%d')}, machine: {machine()}",
         *[f"- {n}" for n in notes],
         "- Returns are undiscounted sums of `w . r_t`, mean ± std over episodes, actions "
-        "sampled from the policy unless a section says greedy. The optimum is the exact optimum of the episodes played "
-        "(docs/spec.md §5.3); the ceiling, where a table shows it, that of §5.2.",
+        "sampled from the policy unless a section says greedy. The optimum is the exact "
+        "optimum of the episodes played (docs/spec.md §5.3); the ceiling, where a table shows "
+        "it, that of §5.2.",
         "",
     ]
     sections = [

@@ -54,8 +54,9 @@ class ActorCritic(nn.Module):
             (``PREFERENCE_INPUTS``): "planes", the thesis' ``K`` constant planes; "weighted",
             those plus one plane holding each cell's item value ``sum_k w_k items_k`` (needs
             ``item_channels``); "scaled", "weighted" with each item plane ``k`` scaled by
-            ``w_k`` in place (an objective of weight 0 is not seen at all); "film", those plus FiLM (Perez et al., 2018) of every conv and
-            the dense trunk: features scaled by ``1 + gamma(w)`` and shifted by ``beta(w)``.
+            ``w_k`` in place (an objective of weight 0 is not seen at all); "film", the
+            thesis' planes plus FiLM (Perez et al., 2018) of every conv and the dense trunk:
+            features scaled by ``1 + gamma(w)`` and shifted by ``beta(w)``.
         item_channels: ``(first, stop)`` of the observation's item planes, one per objective
             (the gathering grids': ``GatheringEnv.item_channels``); for "weighted" and
             "scaled".
