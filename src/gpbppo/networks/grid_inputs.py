@@ -114,8 +114,10 @@ def space_to_depth(x: jax.Array, block: int) -> jax.Array:
 
     Why: a lossless rearrangement (every cell's every plane is still an input) that divides
     the cells the trunk convolves by ``b * b``; the egocentric view's ``(2H - 1, 2W - 1)`` grid
-    made training about 3.7x slower than the grid as it is (``benchmarks/train_throughput.py``),
-    and at ``b = 2`` it is back to about the grid's own size. ``block = 1``: ``x`` unchanged."""
+    makes training 3.5x slower than the grid as it is (``benchmarks/preset_throughput.py``),
+    and at ``b = 2`` it is back to about the grid's own size (2.1-2.7x faster than unfolded; it
+    learns about a point less at equal steps, docs/results/ablation). ``block = 1``: ``x``
+    unchanged."""
     if block < 1:
         raise ValueError(f"space_to_depth's block must be >= 1, got {block}")
     if block == 1:
