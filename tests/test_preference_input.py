@@ -170,6 +170,9 @@ def test_space_to_depth_moves_every_cell_into_the_channels_of_its_block():
         space_to_depth(jnp.asarray(x), 0)
     with pytest.raises(ValueError, match="space_to_depth must be a positive integer"):
         PPOConfig(space_to_depth=0).validate()
+    dst, _ = make("deep-sea-treasure-v0")
+    with pytest.raises(ValueError, match="space_to_depth=2 needs a grid observation"):
+        make_network(PPOConfig(env_id="deep-sea-treasure-v0", space_to_depth=2), dst)
 
 
 def test_folded_network_convolves_a_quarter_of_the_view_with_every_cell_as_input():

@@ -311,6 +311,11 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
             "mask_no_ops needs the gathering grids' observation (free, agent and item planes); "
             f"this environment observes {tuple(env.observation_shape)}"
         )
+    if config.space_to_depth > 1 and len(env.observation_shape) == 1:
+        raise ValueError(
+            f"space_to_depth={config.space_to_depth} needs a grid observation; this "
+            f"environment observes vectors {tuple(env.observation_shape)}"
+        )
     if len(env.observation_shape) == 1:
         return MLPActorCritic(
             num_actions=env.num_actions,
