@@ -1,14 +1,15 @@
 """End-to-end learning on gather-2obj within a CI budget (about a minute of 2 CPU cores).
 
 The tested config is the project's preset ``aligned`` without its egocentric view (the time-to-go
-plane, the item-value plane, the no-op mask, lr 1e-3: the view costs 2.7x the compute a step
+plane, the item-value plane with the item planes scaled by ``w``, the no-op mask, lr 1e-3: the
+view costs 3.2x the compute a step
 and its re-centring is tested exactly in test_preference_input.py). With the no-op mask a
 random policy returns about 1.2 at every preference; a trainer that does not learn (no gradient
 applied, wrong advantages, rewards lost between the rollout and the update) stays near it.
 (That the policy follows the preference is the ablation's measure, docs/results/ablation:
 at this budget it barely does yet.) After 50k steps the
-policy returns about 4 at both extremes and at the balanced preference (seeds 0-2: 3.88-4.08,
-2026-12-20), two thirds of the optimum's 6.0 and 5.6.
+policy returns about 4 at both extremes and at the balanced preference (seeds 0-2: 3.85-4.12,
+2026-12-21), two thirds of the optimum's 6.0 and 5.6.
 
 The thesis' own config learns far more slowly per step (1.22-1.29 after 300k steps, against
 0.6 for a random policy); that run, five minutes on 2 cores, is kept as a slow test.

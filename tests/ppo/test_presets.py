@@ -85,7 +85,7 @@ def test_the_aligned_preset_is_the_thesis_with_the_ablations_best_arms():
     }
     assert changed == {
         "observe_time": True,
-        "preference_input": "weighted",
+        "preference_input": "scaled",
         "egocentric": True,
         "mask_no_ops": True,
         "learning_rate": 1e-3,
@@ -126,7 +126,7 @@ def test_train_without_a_preset_records_the_aligned_one(tmp_path, capsys):
         config["preference_input"],
         config["egocentric"],
         config["mask_no_ops"],
-    ) == (ALIGNED, True, "weighted", True, True)
+    ) == (ALIGNED, True, "scaled", True, True)
     # a flag given still wins over the preset's value
     out = tmp_path / "thesis-lr"
     assert main(["train", "--lr", "3e-4", "--out", str(out), *tiny]) == 0
