@@ -58,7 +58,8 @@ PRESETS: dict[str, Preset] = {
         # slower on gather-2obj and 5.7x on gather-3obj (a (2H - 1, 2W - 1) grid through the
         # trunk, benchmarks/preset_throughput.py); folding it 2 x 2 into channels
         # (space_to_depth) wins back 2.1-2.7x but costs about a point of the optimum at 1e6
-        # steps, so it is not taken; the mask and the scaling cost nothing measurable
+        # steps, so it is not taken; the mask costs nothing measurable, and the scaling is one
+        # multiply per input cell (not benchmarked on its own)
         {
             "observe_time": True,
             "preference_input": "scaled",
