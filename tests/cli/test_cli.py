@@ -91,10 +91,12 @@ def test_evaluate_table_defaults_to_selected_preferences(trained):
     result = run_cli("evaluate", str(trained), "--episodes", "10")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert "[0.53,0.47]" in result.stdout and len(lines) == 12  # title, header, 10 rows
+    # title, header, 10 rows, what the items up to the last item of value are
+    assert "[0.53,0.47]" in result.stdout and len(lines) == 13
     assert "the exact optimum of these same episodes" in lines[0]
     assert "optimum" in lines[1] and "% optimum" in lines[1] and "ceiling" not in lines[1]
-    assert "optimal eps" in lines[1]
+    assert "optimal eps" in lines[1] and "to last of value" in lines[1]
+    assert lines[-1].startswith("to last of value: ")
 
 
 def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
@@ -107,6 +109,10 @@ def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
         assert row["fraction_of_optimum"] == pytest.approx(row["return_mean"] / row["optimum_mean"])
         assert row["fraction_of_optimum_se"] >= 0
         assert row["items_mean"] == pytest.approx(row["objective_means"])
+        assert all(
+            0 <= a <= b + 1e-6
+            for a, b in zip(row["items_to_last_gain_mean"], row["items_mean"], strict=True)
+        )
         assert 0 <= row["optimal_share"] <= 1
         assert len(row["optimum_items_mean"]) == 2
     # `gpbppo optimum` at the same preferences, episodes and seed: the same layouts

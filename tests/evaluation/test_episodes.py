@@ -77,6 +77,26 @@ def test_episodes_run_the_horizon_whatever_the_environments_time_limit(grid):
     assert int(without_truncation(params, 40).max_steps) == 41
 
 
+def test_rewards_to_last_gain_stop_at_the_last_step_of_positive_scalarised_reward(grid):
+    """At [1,0] the items of objective 2 collected after the last item of objective 1 are not
+    counted (they are walked into once nothing of value is left); those before it are."""
+    env, params, network, net_params = grid
+    keys = jax.random.split(jax.random.PRNGKey(6), 64)
+    w = jnp.array([1.0, 0.0])
+    episodes = run_episodes(
+        Actor(network, net_params), env, params, Constant(w), keys, 25, _everything
+    )
+    rewards = np.asarray(episodes.steps["reward"])  # (E, T, K)
+    gains = rewards @ np.asarray(w) > 0  # (E, T)
+    last = np.where(gains.any(1), gains.shape[1] - 1 - np.argmax(gains[:, ::-1], 1), -1)
+    upto = np.arange(rewards.shape[1])[None] <= last[:, None]  # (E, T)
+    expected = (rewards * upto[..., None]).sum(1)
+    np.testing.assert_array_equal(episodes.rewards_to_last_gain, expected)
+    # the untrained policy walks into items after its last one of value in some episodes
+    assert (np.asarray(episodes.objective_rewards)[:, 1] > expected[:, 1]).any()
+    assert (expected[:, 0] == np.asarray(episodes.objective_rewards)[:, 0]).all()
+
+
 def test_summed_rewards_stop_at_termination():
     env, params = gpbppo.make("deep-sea-treasure-v0")
     network = PPO.create(PPOConfig(env_id="deep-sea-treasure-v0")).network

@@ -26,8 +26,9 @@ def policy():
 
 
 def per_batch_loop(policy, prefs, num_episodes, key, batch_size, first_index=0):
-    """``(P, E, K)`` summed reward vectors the way ``evaluate`` computed them before the
-    one-call sweep: one ``run_episodes`` call per batch of ``batch_size``, the last padded."""
+    """``(2, P, E, K)`` summed reward vectors, over the episode and up to its last gain, the way
+    ``evaluate`` computed them before the one-call sweep: one ``run_episodes`` call per batch
+    of ``batch_size``, the last padded."""
     total = len(prefs) * num_episodes
     flat_prefs = np.repeat(prefs, num_episodes, axis=0)
     episode_keys = evaluation_episode_keys(key, len(prefs), num_episodes, first_index)
@@ -46,19 +47,21 @@ def per_batch_loop(policy, prefs, num_episodes, key, batch_size, first_index=0):
             horizon,
             preference_axis=0,
         )
-        outputs.append(np.asarray(episodes.objective_rewards)[: min(batch_size, total - start)])
-    return np.concatenate(outputs).reshape(len(prefs), num_episodes, -1)
+        both = np.stack([episodes.objective_rewards, episodes.rewards_to_last_gain])
+        outputs.append(both[:, : min(batch_size, total - start)])
+    return np.concatenate(outputs, axis=1).reshape(2, len(prefs), num_episodes, -1)
 
 
 def test_the_one_call_sweep_plays_the_per_batch_loops_episodes(policy):
     prefs = simplex_grid(2, 0.125)  # 9 preferences x 3 episodes
     key = jax.random.PRNGKey(11)
-    before = per_batch_loop(policy, prefs, 3, key, batch_size=8, first_index=2)
+    before, to_gain = per_batch_loop(policy, prefs, 3, key, batch_size=8, first_index=2)
     assert before.sum() > 0, "a random policy should collect something in 27 episodes"
     # 6 batches of 5 in one call; with progress, the same batches one call each
     for progress in (False, True):
         results = evaluate(policy, prefs, 3, key, batch_size=5, progress=progress, first_index=2)
         np.testing.assert_array_equal(results.objective_rewards, before)
+        np.testing.assert_array_equal(results.rewards_to_last_gain, to_gain)
         np.testing.assert_allclose(results.returns, (before * prefs[:, None]).sum(-1), rtol=1e-6)
         np.testing.assert_array_equal(results.preferences, prefs)
 

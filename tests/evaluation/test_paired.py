@@ -85,6 +85,10 @@ def test_evaluation_optimum_is_that_of_the_episodes_played(policy, first_index, 
         assert row["fraction_of_optimum_se"] > 0
         np.testing.assert_allclose(row["items_mean"], results.objective_rewards[p].mean(0))
         np.testing.assert_allclose(row["optimum_items_mean"], plans.objective_counts[p].mean(0))
+        np.testing.assert_allclose(
+            row["items_to_last_gain_mean"], results.rewards_to_last_gain[p].mean(0)
+        )
+        assert (results.rewards_to_last_gain[p] <= results.objective_rewards[p]).all()
         reached = results.returns[p] >= plans.returns[p] - 1e-4
         assert row["optimal_share"] == pytest.approx(reached.mean())
     # other layouts (another first_index) give another optimum: the pairing is by episode

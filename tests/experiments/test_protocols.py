@@ -108,7 +108,17 @@ def test_compare_with_baselines(gpb2, tmp_path):
     # the report's table: each method's paired fraction; a file of before the optimum columns
     # still gives the table of the ceilings
     table = compare_table(tmp_path, "gather-2obj")
-    assert "GPB / optimum" in table[0] and len(table) == 2 + 10 + 2
+    assert "GPB / optimum" in table[0] and len(table) == 2 + 10 + 2 + 2
+    # the items up to the last item of value, beside the optimal plans' (which end there)
+    assert "up to its last item of value" in table[0] and "optimal plans' items" in table[0]
+    gpb_first = csv_rows[0]  # [1,0], gpb
+    to_gain = vector(gpb_first, "items_to_last_gain_mean")
+    assert all(a <= b + 1e-9 for a, b in zip(to_gain, vector(gpb_first, "items_mean"), strict=True))
+    cells = table[2].strip("| ").split(" | ")
+    assert cells[-2:] == [
+        " / ".join(f"{v:.2f}" for v in to_gain),
+        " / ".join(f"{v:.2f}" for v in vector(gpb_first, "optimum_items_mean")),
+    ]
     ppo = csv_rows[3]  # [0.9,0.1]: gpb then ppo, after the two rows of [1,0]
     assert ppo["method"] == "ppo" and ppo["preference_0"] == pytest.approx(0.9)
     fraction, se = 100 * ppo["fraction_of_optimum"], 100 * ppo["fraction_of_optimum_se"]

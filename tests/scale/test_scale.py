@@ -186,6 +186,7 @@ def test_evaluation_in_blocks_equals_one_evaluation(tmp_path, ray_backend):
     whole = evaluate(policy, prefs, 3, jax.random.PRNGKey(5))
     split = evaluate_in_blocks(tmp_path / "run", prefs, 3, 5, 3, tmp_path / "blocks", ray_backend)
     np.testing.assert_array_equal(split.objective_rewards, whole.objective_rewards)
+    np.testing.assert_array_equal(split.rewards_to_last_gain, whole.rewards_to_last_gain)
     np.testing.assert_array_equal(split.returns, whole.returns)
     part = evaluate(policy, prefs[4:], 3, jax.random.PRNGKey(5), first_index=4)
     np.testing.assert_array_equal(part.objective_rewards, whole.objective_rewards[4:])
@@ -234,6 +235,11 @@ def test_sweep_cli_local(tmp_path, capsys):
         assert all(0.0 <= f <= 1.0 for f in fractions)
         assert float(row["min_fraction"]) == min(fractions)
         assert len(row["items@[1,0]"].split("/")) == 2
+        items, to_gain = (
+            [float(v) for v in row[f"{name}@[1,0]"].split("/")]
+            for name in ("items", "to_last_gain")
+        )
+        assert to_gain[0] == items[0] and 0 <= to_gain[1] <= items[1]  # [1,0]: all of objective 1
     summary = json.loads((tmp_path / "sweep.json").read_text())
     assert summary["preferences"] == [[1.0, 0.0], [0.5, 0.5]] and summary["preset"] == "thesis"
     # the report reads the sweep's own files: one seed per arm, so no interval and no test

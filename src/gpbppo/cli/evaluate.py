@@ -85,19 +85,24 @@ def _percent(fraction, se=None) -> str:
 def print_table(rows: list[dict]) -> None:
     """``evaluation_rows`` as a table: one line per preference (the return's mean ± std, the
     mean optimum of the same episodes, the paired % of it ± its standard error, the % of
-    episodes played optimally, the mean items collected per objective and the thesis' GPB PPO
-    figure); with the training objective's optimum in the rows (``discounted``), its % of
-    the optimum and the policy's paired % of it as well."""
+    episodes played optimally, the mean items collected per objective, those up to the last
+    item of value where recorded, and the thesis' GPB PPO figure); with the training
+    objective's optimum in the rows (``discounted``), its % of the optimum and the policy's
+    paired % of it as well."""
     from gpbppo.preferences import format_preference
 
     discounted = bool(rows) and "discounted_optimum_mean" in rows[0]
+    on_the_way = bool(rows) and "items_to_last_gain_mean" in rows[0]
     extra = f" {'cap %':>6} {'% of cap':>11}" if discounted else ""
+    way = f" {'to last of value':>17}" if on_the_way else ""
     print(
         f"{'preference':<16} {'return':>13} {'optimum':>8} {'% optimum':>12}{extra} "
-        f"{'optimal eps':>11} {'items per objective':>20} {'thesis':>7}"
+        f"{'optimal eps':>11} {'items per objective':>20}{way} {'thesis':>7}"
     )
     for row in rows:
         items = " ".join(f"{m:.2f}" for m in row["objective_means"])
+        if on_the_way:
+            items += f" {' '.join(f'{m:.2f}' for m in row['items_to_last_gain_mean']):>17}"
         optimum = f"{row['optimum_mean']:.2f}" if "optimum_mean" in row else "-"
         frac = _percent(row.get("fraction_of_optimum"), row.get("fraction_of_optimum_se"))
         if discounted:
@@ -112,6 +117,11 @@ def print_table(rows: list[dict]) -> None:
         print(
             f"{format_preference(row['preference']):<16} {ret:>13} {optimum:>8} {frac:>12} "
             f"{share:>11} {items:>20} {thesis:>7}"
+        )
+    if on_the_way:
+        print(
+            "to last of value: the items per objective collected up to the last one worth "
+            "something at the preference (at a weight of 0: the worthless ones on the way)"
         )
     if discounted:
         gamma = rows[0]["discounted_gamma"]

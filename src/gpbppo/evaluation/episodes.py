@@ -152,20 +152,28 @@ class Episodes:
         initial: the states after reset, leaves ``(E, ...)``.
         objective_rewards: ``(E, K)`` the summed reward vector, counted until an episode
             terminates (the MO-Gymnasium ports do; the grids run all ``T`` steps).
+        rewards_to_last_gain: ``(E, K)`` the summed reward vector up to and including the
+            episode's last step of positive scalarised reward ``w_t . r_t`` (zeros without
+            one). On the gathering grids its objectives of weight 0 count the worthless items
+            collected *on the way* to the items of value, as the optimal plans' counts do,
+            and not those walked into after the last item of value (where every item is
+            worthless and, with the no-op actions masked, the agent must keep moving).
         steps: the ``record`` function's pytree per step, leaves ``(E, T, ...)``; None without.
     """
 
     initial: Any
     objective_rewards: jax.Array
+    rewards_to_last_gain: jax.Array
     steps: Any = None
 
 
 def _scan(actor, env, env_params, preference, obs, state, keys, record):
-    """One step per key ``(n,)`` from ``(obs, state)``: the final summed reward vector and the
+    """One step per key ``(n,)`` from ``(obs, state)``: the final summed reward vector, the
+    one up to the last step of positive ``w . r`` (``Episodes.rewards_to_last_gain``) and the
     records ``(n, ...)``."""
 
     def step(carry, inputs):
-        obs, state, previous, total, alive = carry
+        obs, state, previous, total, to_gain, alive = carry
         t, step_key = inputs
         if preference.uses_key:
             preference_key, action_key = jax.random.split(step_key)
@@ -179,22 +187,23 @@ def _scan(actor, env, env_params, preference, obs, state, keys, record):
         done = terminated | truncated
         # environments that terminate (the MO-Gymnasium ports) stop counting at the end
         total = total + jnp.where(alive, reward, 0.0)
+        to_gain = jnp.where(alive & (jnp.dot(w, reward) > 0), total, to_gain)
         out = None
         if record is not None:
             out = record(env, env_params, Step(t, obs, state, w, action, reward, next_state, done))
-        return (next_obs, next_state, w, total, alive & ~done), out
+        return (next_obs, next_state, w, total, to_gain, alive & ~done), out
 
     total = jnp.zeros((env.num_objectives,), jnp.float32)
-    carry = (obs, state, preference.initial(), total, jnp.ones((), bool))
+    carry = (obs, state, preference.initial(), total, total, jnp.ones((), bool))
     steps = jnp.arange(keys.shape[0], dtype=jnp.int32)
-    (_, _, _, total, _), out = jax.lax.scan(step, carry, (steps, keys))
-    return total, out
+    (_, _, _, total, to_gain, _), out = jax.lax.scan(step, carry, (steps, keys))
+    return total, to_gain, out
 
 
 def simulate(actor, env, env_params, preference, state, keys, record):
     """Steps from ``state`` (no reset), one per key ``(n,)``: the records ``(n, ...)``. Traced
     code only (the look-ahead rollouts); the environment's own time limit is ignored."""
-    _, out = _scan(
+    _, _, out = _scan(
         actor, env, env_params, preference, env.observe(state, env_params), state, keys, record
     )
     return out
@@ -225,7 +234,9 @@ def run_episodes(
         reset_key, key = jax.random.split(key)
         obs, state = env.reset(reset_key, env_params)
         keys = jax.random.split(key, horizon)
-        total, steps = _scan(actor, env, env_params, preference, obs, state, keys, record)
-        return Episodes(initial=state, objective_rewards=total, steps=steps)
+        total, to_gain, steps = _scan(actor, env, env_params, preference, obs, state, keys, record)
+        return Episodes(
+            initial=state, objective_rewards=total, rewards_to_last_gain=to_gain, steps=steps
+        )
 
     return jax.vmap(episode, in_axes=(0, preference_axis))(keys, preference)

@@ -128,6 +128,11 @@ def paired_summary(
     ``optimum_items_mean`` ``(K,)`` those of the optimal plans, and ``optimal_share``: the share
     of episodes whose return reached their own optimum (within ``OPTIMAL_TOLERANCE``), which
     tells a policy that is a little short everywhere from one that fails a few episodes badly.
+    Where ``results`` holds them, ``items_to_last_gain_mean`` ``(K,)``: the mean items of each
+    objective the policy collected up to its last item of value
+    (``EpisodeResults.rewards_to_last_gain``), the count to set beside ``optimum_items_mean``
+    (an optimal plan ends at its last item of value): at a preference with a weight of 0,
+    that objective's entry is the worthless items collected on the way.
 
     With ``discounted`` (the plans of the thesis' objective on the same episodes,
     ``evaluation_optimum(..., gamma=)``), also ``discounted_optimum_mean`` (what they return),
@@ -163,6 +168,10 @@ def paired_summary(
                 "optimal_share": float(reached[p].mean()),
             }
         )
+        if results.rewards_to_last_gain is not None:
+            rows[-1]["items_to_last_gain_mean"] = [
+                float(v) for v in results.rewards_to_last_gain[p].mean(0)
+            ]
         if discounted is not None:
             rows[-1].update(
                 {

@@ -36,11 +36,16 @@ class EpisodeResults:
         preferences: ``(P, K)`` the evaluated preferences.
         returns: ``(P, E)`` undiscounted return ``sum_t w . r_t`` of each episode.
         objective_rewards: ``(P, E, K)`` summed reward vector of each episode.
+        rewards_to_last_gain: ``(P, E, K)`` the same summed up to each episode's last step of
+            positive ``w . r`` (``episodes.Episodes.rewards_to_last_gain``: on the gathering
+            grids, the items collected on the way to the last item of value); None where the
+            evaluation did not record it (episodes stepped on the host, older files).
     """
 
     preferences: np.ndarray
     returns: np.ndarray
     objective_rewards: np.ndarray
+    rewards_to_last_gain: np.ndarray | None = None
 
     def summary(self) -> list[dict]:
         """Mean and std of the return and of each objective's reward, per preference."""
@@ -74,8 +79,9 @@ def batch_layout(total: int, batch_size: int) -> tuple[int, int]:
 
 @partial(jax.jit, static_argnames=("env", "horizon"))
 def _sweep(actor: Actor, env, env_params, keys: jax.Array, preferences: jax.Array, horizon: int):
-    """Summed reward vectors ``(N, B, K)`` of ``N`` batches of ``B`` episodes: ``keys (N, B,
-    ...)``, ``preferences (N, B, K)``; the batches one after another in one program."""
+    """Summed reward vectors ``(2, N, B, K)`` of ``N`` batches of ``B`` episodes, over the
+    whole episode and up to its last gain: ``keys (N, B, ...)``, ``preferences (N, B, K)``; the
+    batches one after another in one program."""
 
     def batch(inputs):
         batch_keys, batch_preferences = inputs
@@ -88,9 +94,9 @@ def _sweep(actor: Actor, env, env_params, keys: jax.Array, preferences: jax.Arra
             horizon,
             preference_axis=0,
         )
-        return episodes.objective_rewards
+        return jnp.stack([episodes.objective_rewards, episodes.rewards_to_last_gain])
 
-    return jax.lax.map(batch, (keys, preferences))
+    return jnp.moveaxis(jax.lax.map(batch, (keys, preferences)), 1, 0)
 
 
 def _validate_preferences(prefs: np.ndarray, num_objectives: int) -> None:
@@ -157,9 +163,13 @@ def evaluate(
             for i in range(batches):
                 outputs.append(np.asarray(sweep(keys[i : i + 1], batch_prefs[i : i + 1])))
                 bar.update(min(size, total - i * size))
-        out = np.concatenate(outputs)
+        out = np.concatenate(outputs, axis=1)
     else:
         out = np.asarray(sweep(keys, batch_prefs))
-    rewards = out.reshape(batches * size, -1)[:total].reshape(len(prefs), num_episodes, -1)
+    rewards, to_gain = (
+        o.reshape(batches * size, -1)[:total].reshape(len(prefs), num_episodes, -1) for o in out
+    )
     returns = scalarize(rewards, prefs[:, None, :])  # (P, E)
-    return EpisodeResults(preferences=prefs, returns=returns, objective_rewards=rewards)
+    return EpisodeResults(
+        preferences=prefs, returns=returns, objective_rewards=rewards, rewards_to_last_gain=to_gain
+    )

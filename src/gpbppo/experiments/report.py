@@ -49,11 +49,18 @@ def compare_table(results: Path, env_id: str) -> list[str]:
     for row in rows:
         by_pref.setdefault(tuple(vector(row, "preference")), {})[row["method"]] = row
     paired = any(row.get("optimum_mean") not in (None, "") for row in rows)
+    # files since the items up to the last item of value were recorded (evaluation.paired)
+    on_the_way = any(vector(row, "items_to_last_gain_mean") for row in rows)
     if paired:
         lines = [
             "| preference | thesis PPO | thesis GPB | our PPO | PPO / optimum | our GPB | "
-            "optimum | GPB / optimum | GPB items per objective |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "optimum | GPB / optimum | GPB items per objective |"
+            + (
+                " of them up to its last item of value | optimal plans' items |"
+                if on_the_way
+                else ""
+            ),
+            "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if on_the_way else ""),
         ]
     else:
         lines = [
@@ -67,12 +74,14 @@ def compare_table(results: Path, env_id: str) -> list[str]:
             f"{_num(thesis[0]) if thesis else '–'} | {_num(thesis[1]) if thesis else '–'}"
         )
         if paired:
-            items = vector(gpb, "items_mean")
+            cells = [_items(gpb, "items_mean")]
+            if on_the_way:
+                cells += [_items(gpb, "items_to_last_gain_mean"), _items(gpb, "optimum_items_mean")]
             lines.append(
                 f"| {format_preference(pref)} | {thesis_cells} | {_spread(ppo)} | "
                 f"{_fraction(ppo, 'fraction_of_optimum')} | {_spread(gpb)} | "
                 f"{_num(gpb.get('optimum_mean'))} | {_fraction(gpb, 'fraction_of_optimum')} | "
-                + (" / ".join(f"{v:.2f}" for v in items) if items else "–")
+                + " | ".join(cells)
                 + " |"
             )
         else:
@@ -88,7 +97,21 @@ def compare_table(results: Path, env_id: str) -> list[str]:
             "episodes (standard PPO plays other layouts, §4.2), ± the delta-method standard "
             "error; the §5.2 ceilings were measured on other layouts and are not used.",
         ]
+    if on_the_way:
+        lines += [
+            "",
+            "Items up to its last item of value: those GPB PPO collected until the last step "
+            "whose reward was worth something at the preference, the count to set beside the "
+            "optimal plans' (which end there); at a weight of 0 they are the worthless items "
+            "collected on the way, not those walked into once nothing of value was left.",
+        ]
     return lines
+
+
+def _items(row: dict | None, prefix: str) -> str:
+    """``row``'s vector ``prefix`` as ``a / b / ...`` (two decimals); "–" where absent."""
+    values = vector(row, prefix) if row else []
+    return " / ".join(f"{v:.2f}" for v in values) if values else "–"
 
 
 def _front_section(results: Path, figures: Path, rel) -> list[str]:

@@ -67,7 +67,10 @@ def evaluate_block_task(
     atomic_write_bytes(
         Path(out),
         lambda handle: np.savez(
-            handle, returns=results.returns, objective_rewards=results.objective_rewards
+            handle,
+            returns=results.returns,
+            objective_rewards=results.objective_rewards,
+            rewards_to_last_gain=results.rewards_to_last_gain,
         ),
     )
     return out
@@ -114,4 +117,5 @@ def evaluate_in_blocks(
         preferences=prefs,
         returns=np.concatenate([p["returns"] for p in parts]),
         objective_rewards=np.concatenate([p["objective_rewards"] for p in parts]),
+        rewards_to_last_gain=np.concatenate([p["rewards_to_last_gain"] for p in parts]),
     )

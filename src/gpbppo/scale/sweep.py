@@ -55,8 +55,8 @@ def train_and_evaluate(
 
     On the gathering grids a row also pairs every episode with the exact optimum of its layout
     (``evaluation.paired``): per preference the paired fraction of the optimum, its standard
-    error and the mean items of each objective collected; ``mean_fraction`` and
-    ``min_fraction`` over the preferences."""
+    error, the mean items of each objective collected and those up to the last item of value
+    (``items_to_last_gain``); ``mean_fraction`` and ``min_fraction`` over the preferences."""
     from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
     from gpbppo.training import train_seeds
 
@@ -88,6 +88,7 @@ def train_and_evaluate(
                 fractions=of_optimum,
                 fraction_se=[r["fraction_of_optimum_se"] for r in paired],
                 items=[r["items_mean"] for r in paired],
+                items_to_last_gain=[r["items_to_last_gain_mean"] for r in paired],
                 mean_fraction=float(np.mean(defined)) if defined else None,
                 min_fraction=float(np.min(defined)) if defined else None,
             )
@@ -219,17 +220,21 @@ def _discard_unreadable(paths) -> None:
 
 def _optimum_columns(result: dict) -> dict:
     """A run's paired-optimum figures as flat columns (``sweep.csv``): ``mean_fraction``,
-    ``min_fraction``, and per preference ``fraction@[w]`` and ``items@[w]`` (the mean items of
-    each objective collected, ``"a/b"``). Empty off the gathering grids."""
+    ``min_fraction``, and per preference ``fraction@[w]``, ``items@[w]`` (the mean items of
+    each objective collected, ``"a/b"``) and, in results since they were recorded,
+    ``to_last_gain@[w]`` (those up to the last item of value). Empty off the gathering grids."""
     if "fractions" not in result:
         return {}
     columns = {"mean_fraction": result["mean_fraction"], "min_fraction": result["min_fraction"]}
-    for w, fraction, items in zip(
-        result["preferences"], result["fractions"], result["items"], strict=True
+    to_gain = result.get("items_to_last_gain") or [None] * len(result["preferences"])
+    for w, fraction, items, on_the_way in zip(
+        result["preferences"], result["fractions"], result["items"], to_gain, strict=True
     ):
         label = format_preference(w)
         columns[f"fraction@{label}"] = fraction
         columns[f"items@{label}"] = "/".join(f"{v:.2f}" for v in items)
+        if on_the_way is not None:
+            columns[f"to_last_gain@{label}"] = "/".join(f"{v:.2f}" for v in on_the_way)
     return columns
 
 
