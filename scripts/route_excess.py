@@ -112,8 +112,9 @@ def main() -> None:
                     p + 1,
                 )
                 nearest[layouts] = (lengths[full] - opt.num_steps[full]).mean()
-            before = (zero & (t[None] < last[:, None] - 1)).sum(1).mean()
-            after = (zero & (t[None] >= last[:, None])).sum(1).mean()
+            # the worthless items up to the last valued one: the runner counts them
+            before = (np.asarray(out.rewards_to_last_gain).sum(-1) - valued.sum(1)).mean()
+            after = zero.sum(1).mean() - before
             fraction = valued.sum(1).mean() / opt.returns.mean()
             print(
                 f"| {path} | {w.astype(int).tolist()} | {100 * fraction:.1f} "
