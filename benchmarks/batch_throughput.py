@@ -16,16 +16,14 @@ from __future__ import annotations
 
 import argparse
 
-from common import load_average, machine, training_throughput
+from common import compare_training, load_average, machine
 
-from gpbppo.ppo import PPOConfig
-
-# name -> (num_envs, num_minibatches); the rollout is the thesis' 32 steps per env
+# name -> (preset, changes over it); the rollout is the thesis' 32 steps per env
 VARIANTS = {
-    "16 envs, minibatch 128": (16, 4),
-    "32 envs, minibatch 128": (32, 8),
-    "64 envs, minibatch 128": (64, 16),
-    "64 envs, minibatch 512": (64, 4),
+    "16 envs, minibatch 128": ("aligned", {}),
+    "32 envs, minibatch 128": ("aligned", {"num_envs": 32, "num_minibatches": 8}),
+    "64 envs, minibatch 128": ("aligned", {"num_envs": 64, "num_minibatches": 16}),
+    "64 envs, minibatch 512": ("aligned", {"num_envs": 64, "num_minibatches": 4}),
 }
 
 
@@ -37,26 +35,13 @@ def main() -> None:
     args = parser.parse_args()
     print(machine())
     print(f"load before: {load_average()}")
-    for env_id in args.env:
-        rates = {}
-        for name, (num_envs, num_minibatches) in VARIANTS.items():
-            config = PPOConfig.from_preset(
-                "aligned", env_id=env_id, num_envs=num_envs, num_minibatches=num_minibatches
-            )
-            updates = max(1, args.steps // config.batch_size)
-            sps, compile_s, _ = training_throughput(config, updates, args.repeats)
-            rates[name] = sps
-            print(
-                f"{env_id} {name}: {sps:,.0f} steps/s ({updates} updates of "
-                f"{config.batch_size}; first call {compile_s:.1f}s)",
-                flush=True,
-            )
-        base = rates["16 envs, minibatch 128"]
-        print(
-            f"  {env_id} ratio to 16 envs: "
-            + "; ".join(f"{name} {sps / base:.2f}x" for name, sps in rates.items()),
-            flush=True,
-        )
+    compare_training(
+        args.env,
+        VARIANTS,
+        "16 envs, minibatch 128",
+        lambda config: max(1, args.steps // config.batch_size),
+        args.repeats,
+    )
     print(f"load after: {load_average()}")
 
 

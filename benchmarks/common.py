@@ -208,3 +208,28 @@ def training_throughput(config, updates: int, repeats: int = 3) -> tuple[float, 
     seconds = best_time(call, repeats)
     flops = training_flops_per_step(ppo, state["runner"])
     return updates * config.batch_size / seconds, compile_s, flops
+
+
+def compare_training(env_ids, variants: dict, base: str, steps_per_call, repeats: int) -> None:
+    """Print the training steps/s of each of ``variants`` (``{name: (preset, {field: value})}``)
+    on each environment, then each one's ratio to ``variants[base]`` in the same invocation.
+    ``steps_per_call(config)``: the updates of one timed call (``training_throughput``)."""
+    from gpbppo.ppo import PPOConfig
+
+    for env_id in env_ids:
+        rates = {}
+        for name, (preset, changes) in variants.items():
+            config = PPOConfig.from_preset(preset, env_id=env_id, **changes)
+            updates = steps_per_call(config)
+            sps, compile_s, flops = training_throughput(config, updates, repeats)
+            rates[name] = sps
+            print(
+                f"{env_id} {name}: {sps:,.0f} steps/s ({updates} updates of {config.batch_size}; "
+                f"first call {compile_s:.1f}s); {flops / 1e6:.1f} MFLOP/step",
+                flush=True,
+            )
+        print(
+            f"  {env_id} ratio to {base}: "
+            + "; ".join(f"{name} {sps / rates[base]:.2f}x" for name, sps in rates.items()),
+            flush=True,
+        )

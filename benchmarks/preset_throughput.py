@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import argparse
 
-from common import load_average, machine, training_throughput
-
-from gpbppo.ppo import PPOConfig
+from common import compare_training, load_average, machine
 
 # name -> (preset, changes over it)
 VARIANTS = {
@@ -37,23 +35,7 @@ def main() -> None:
     args = parser.parse_args()
     print(machine())
     print(f"load before: {load_average()}")
-    for env_id in args.env:
-        rates = {}
-        for name, (preset, changes) in VARIANTS.items():
-            config = PPOConfig.from_preset(preset, env_id=env_id, **changes)
-            sps, compile_s, flops = training_throughput(config, args.updates, args.repeats)
-            rates[name] = sps
-            print(
-                f"{env_id} {name}: {sps:,.0f} steps/s (first call {compile_s:.1f}s); "
-                f"{flops / 1e6:.1f} MFLOP/step",
-                flush=True,
-            )
-        base = rates["aligned"]
-        print(
-            f"  {env_id} ratio to aligned: "
-            + "; ".join(f"{name} {sps / base:.2f}x" for name, sps in rates.items()),
-            flush=True,
-        )
+    compare_training(args.env, VARIANTS, "aligned", lambda config: args.updates, args.repeats)
     print(f"load after: {load_average()}")
 
 
