@@ -113,9 +113,13 @@ def evaluate_in_blocks(
     report = run_tasks(tasks, backend, progress)
     report.raise_if_failed()
     parts = [np.load(t.outputs[0]) for t in tasks]
+    # blocks written before the items up to the last gain were recorded lack them
+    recorded = all("rewards_to_last_gain" in p for p in parts)
     return EpisodeResults(
         preferences=prefs,
         returns=np.concatenate([p["returns"] for p in parts]),
         objective_rewards=np.concatenate([p["objective_rewards"] for p in parts]),
-        rewards_to_last_gain=np.concatenate([p["rewards_to_last_gain"] for p in parts]),
+        rewards_to_last_gain=np.concatenate([p["rewards_to_last_gain"] for p in parts])
+        if recorded
+        else None,
     )
