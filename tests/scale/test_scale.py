@@ -192,6 +192,23 @@ def test_evaluation_in_blocks_equals_one_evaluation(tmp_path, ray_backend):
     np.testing.assert_array_equal(part.objective_rewards, whole.objective_rewards[4:])
 
 
+def test_evaluation_in_blocks_reads_blocks_written_before_the_items_to_the_last_gain(tmp_path):
+    """A resumed evaluation whose finished blocks lack ``rewards_to_last_gain`` (written by an
+    earlier version) still returns their results, without that field; no block runs again."""
+    work = tmp_path / "blocks"
+    work.mkdir()
+    prefs = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]], np.float32)
+    for b, (lo, hi) in enumerate([(0, 2), (2, 3)]):
+        np.savez(
+            work / f"block-{b:03d}-of-002.npz",
+            returns=np.full((hi - lo, 4), b, np.float32),
+            objective_rewards=np.zeros((hi - lo, 4, 2), np.float32),
+        )
+    results = evaluate_in_blocks(tmp_path / "no-run", prefs, 4, 0, 2, work, LocalBackend())
+    assert results.rewards_to_last_gain is None
+    np.testing.assert_array_equal(results.returns[:, 0], [0, 0, 1])
+
+
 def test_sweep_cli_local(tmp_path, capsys):
     from gpbppo.cli import main
 
