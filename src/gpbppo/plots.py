@@ -209,7 +209,9 @@ def plot_arms(arms_csv: Path, out: Path) -> Path:
 def plot_curve(curve_csv: Path, out: Path) -> Path:
     """A learning curve (``experiments.curve``'s ``curve.csv``): the paired % of the optimum
     against the training steps, one line per preference with its ±1.96 standard-error band,
-    and the mean over the preferences in black."""
+    and the mean over the preferences in black. Where the first checkpoint (an untrained
+    policy, typically) lies far below the rest, so that the whole range would flatten the
+    trained part, a second panel shows the checkpoints after the first on their own scale."""
     rows = read_csv(curve_csv)
     series: dict[str, list[tuple]] = defaultdict(list)
     for row in rows:
@@ -219,19 +221,33 @@ def plot_curve(curve_csv: Path, out: Path) -> Path:
         se = 0.0 if se in (None, "") else float(se)
         label = format_preference(vector(row, "preference"))
         series[label].append((row["step"], 100 * float(row["fraction_of_optimum"]), 100 * se))
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    by_step: dict[float, list[float]] = defaultdict(list)
-    for label, points in series.items():
-        steps, fraction, se = (np.array(v) for v in zip(*sorted(points), strict=True))
-        ax.plot(steps, fraction, lw=1, label=label)
-        ax.fill_between(steps, fraction - 1.96 * se, fraction + 1.96 * se, alpha=0.15)
-        for s, f in zip(steps, fraction, strict=True):
-            by_step[float(s)].append(float(f))
-    if by_step:
-        steps = sorted(by_step)
-        ax.plot(steps, [np.mean(by_step[s]) for s in steps], "k-o", lw=2, ms=3, label="mean")
-    ax.set_xlabel("training steps")
-    ax.set_ylabel("% of the exact optimum (paired)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="x-small", ncol=2)
+    points = [p for values in series.values() for p in values]
+    first = min((p[0] for p in points), default=0.0)
+    later = [p for p in points if p[0] > first]
+    span = lambda ps: max(p[1] for p in ps) - min(p[1] for p in ps)  # noqa: E731
+    zoom = len({p[0] for p in later}) >= 2 and span(points) > 3 * max(span(later), 1e-9)
+    fig, axes = plt.subplots(1, 2 if zoom else 1, figsize=(11 if zoom else 7, 4.2), squeeze=False)
+    for ax in axes[0]:
+        by_step: dict[float, list[float]] = defaultdict(list)
+        for label, values in series.items():
+            steps, fraction, se = (np.array(v) for v in zip(*sorted(values), strict=True))
+            ax.plot(steps, fraction, lw=1, label=label)
+            ax.fill_between(steps, fraction - 1.96 * se, fraction + 1.96 * se, alpha=0.15)
+            for s, f in zip(steps, fraction, strict=True):
+                by_step[float(s)].append(float(f))
+        if by_step:
+            steps = sorted(by_step)
+            ax.plot(steps, [np.mean(by_step[s]) for s in steps], "k-o", lw=2, ms=3, label="mean")
+        ax.set_xlabel("training steps")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("% of the exact optimum (paired)")
+    axes[0][0].legend(fontsize="x-small", ncol=2)
+    if zoom:
+        ax = axes[0][1]
+        low = min(p[1] - 1.96 * p[2] for p in later)
+        high = max(p[1] + 1.96 * p[2] for p in later)
+        pad = 0.05 * (high - low) + 0.1
+        ax.set_xlim(min(p[0] for p in later), max(p[0] for p in later))
+        ax.set_ylim(low - pad, high + pad)
+        ax.set_title("after the first checkpoint", fontsize="small")
     return _save(fig, Path(out) / "curve.png")

@@ -197,3 +197,35 @@ def test_train_keep_every_on_the_command_line_is_recorded(tmp_path):
     assert main([*argv, "--keep-every", "1e2", "--out", str(out)]) == 0
     assert json.loads((out / "run.json").read_text())["keep_every"] == 100
     assert steps_of(out) == [0, 256]
+
+
+def _curve_csv(path, fractions):
+    """A curve.csv of one preference: ``{step: fraction}``."""
+    from gpbppo.results_io import write_csv
+
+    rows = [
+        {
+            "step": s,
+            "preference": [1.0, 0.0],
+            "fraction_of_optimum": f,
+            "fraction_of_optimum_se": 0.002,
+        }
+        for s, f in fractions.items()
+    ]
+    return write_csv(path / "curve.csv", rows)
+
+
+def test_the_curve_figure_zooms_on_the_trained_checkpoints_when_the_first_flattens_them(tmp_path):
+    """An untrained first checkpoint far below the rest adds a panel of the others on their own
+    scale (a wider figure); a curve without one is drawn in one panel."""
+    from matplotlib.image import imread
+
+    from gpbppo.plots import plot_curve
+
+    (tmp_path / "low").mkdir()
+    (tmp_path / "even").mkdir()
+    low = _curve_csv(tmp_path / "low", {0: 0.2, 1000: 0.95, 2000: 0.96, 3000: 0.97})
+    even = _curve_csv(tmp_path / "even", {0: 0.93, 1000: 0.95, 2000: 0.96, 3000: 0.97})
+    wide = imread(plot_curve(low, tmp_path / "low")).shape[1]
+    narrow = imread(plot_curve(even, tmp_path / "even")).shape[1]
+    assert wide > 1.4 * narrow
