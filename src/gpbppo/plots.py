@@ -206,6 +206,11 @@ def plot_arms(arms_csv: Path, out: Path) -> Path:
     return _save(fig, Path(out))
 
 
+def _span(points) -> float:
+    """The range of the fractions of ``points`` ``[(step, %, se), ...]``."""
+    return max(p[1] for p in points) - min(p[1] for p in points)
+
+
 def plot_curve(curve_csv: Path, out: Path) -> Path:
     """A learning curve (``experiments.curve``'s ``curve.csv``): the paired % of the optimum
     against the training steps, one line per preference with its ±1.96 standard-error band,
@@ -224,8 +229,7 @@ def plot_curve(curve_csv: Path, out: Path) -> Path:
     points = [p for values in series.values() for p in values]
     first = min((p[0] for p in points), default=0.0)
     later = [p for p in points if p[0] > first]
-    span = lambda ps: max(p[1] for p in ps) - min(p[1] for p in ps)  # noqa: E731
-    zoom = len({p[0] for p in later}) >= 2 and span(points) > 3 * max(span(later), 1e-9)
+    zoom = len({p[0] for p in later}) >= 2 and _span(points) > 3 * max(_span(later), 1e-9)
     fig, axes = plt.subplots(1, 2 if zoom else 1, figsize=(11 if zoom else 7, 4.2), squeeze=False)
     for ax in axes[0]:
         by_step: dict[float, list[float]] = defaultdict(list)
