@@ -1,5 +1,6 @@
 """How the preference enters the grid network (``PPOConfig.preference_input``): the thesis'
-constant planes, a plane of item values, or FiLM; and how the network sees the grid
+constant planes, a plane of item values, item planes scaled by it, and FiLM by it on top of any
+of these (``PPOConfig.film``); and how the network sees the grid
 (``PPOConfig.egocentric``, ``PPOConfig.space_to_depth``)."""
 
 import dataclasses
@@ -26,9 +27,9 @@ from gpbppo.ppo import PPOConfig
 SMALL = dict(conv_features=(8, 8), trunk_features=16, head_features=16)
 
 
-def _network(preference_input, env_id="gather-2obj"):
+def _network(preference_input, env_id="gather-2obj", film=False):
     env, params = make(env_id)
-    config = PPOConfig(env_id=env_id, preference_input=preference_input, **SMALL)
+    config = PPOConfig(env_id=env_id, preference_input=preference_input, film=film, **SMALL)
     network = make_network(config, env)
     obs, _ = env.reset(jax.random.PRNGKey(3), params)
     return env, network, obs
@@ -86,15 +87,16 @@ def test_scaled_network_does_not_see_the_items_of_an_objective_of_weight_zero():
     assert np.abs(logits[0] - logits[1]).max() > 1e-4
 
 
-def test_film_starts_as_the_thesis_network_and_keeps_its_layer_names():
-    env, planes, obs = _network("planes")
-    _, film, _ = _network("film")
+@pytest.mark.parametrize("preference_input", ["planes", "scaled"])
+def test_film_starts_as_the_network_without_it_and_keeps_its_layer_names(preference_input):
+    env, plain, obs = _network(preference_input)
+    _, film, _ = _network(preference_input, film=True)
     key = jax.random.PRNGKey(0)
-    base = init_params(planes, key, env.observation_shape)
+    base = init_params(plain, key, env.observation_shape)
     modulated = init_params(film, key, env.observation_shape)
     film_layers = {name for name in modulated["params"] if name.startswith("film_")}
     assert film_layers == {"film_conv_0", "film_conv_1", "film_trunk"}
-    # the other layers: the same names, shapes and initial values as the thesis' network
+    # the other layers: the same names, shapes and initial values as without FiLM
     shared = {k: v for k, v in modulated["params"].items() if k not in film_layers}
     assert jax.tree.map(np.shape, shared) == jax.tree.map(np.shape, base["params"])
     for name in layer_names(film).values():
@@ -102,12 +104,38 @@ def test_film_starts_as_the_thesis_network_and_keeps_its_layer_names():
     w = jnp.array([[0.3, 0.7]])
     # zero-initialised FiLM is the identity
     np.testing.assert_allclose(
-        film.apply(modulated, obs[None], w)[0], planes.apply(base, obs[None], w)[0], atol=1e-6
+        film.apply(modulated, obs[None], w)[0], plain.apply(base, obs[None], w)[0], atol=1e-6
+    )
+    # and once trained it is not: a FiLM layer's output changes the logits
+    moved = jax.tree.map(lambda x: x, modulated)
+    moved["params"]["film_trunk"]["kernel"] = jnp.ones_like(
+        modulated["params"]["film_trunk"]["kernel"]
+    )
+    assert (
+        np.abs(film.apply(moved, obs[None], w)[0] - film.apply(modulated, obs[None], w)[0]).max()
+        > 1e-4
     )
 
 
+def test_film_of_runs_before_it_was_a_field_reads_as_planes_with_film():
+    config = PPOConfig.from_dict({**PPOConfig().to_dict(), "preference_input": "film"})
+    assert (config.preference_input, config.film) == ("planes", True)
+    config = PPOConfig.from_dict({**PPOConfig(preference_input="scaled").to_dict()})
+    assert (config.preference_input, config.film) == ("scaled", False)
+    with pytest.raises(
+        ValueError, match="preference_input must be one of planes, weighted, scaled"
+    ):
+        PPOConfig(preference_input="film").validate()
+
+
+def test_film_needs_a_grid_network():
+    dst, _ = make("deep-sea-treasure-v0")
+    with pytest.raises(ValueError, match="film modulates the grid network"):
+        make_network(PPOConfig(env_id="deep-sea-treasure-v0", film=True), dst)
+
+
 def test_film_gradient_reaches_the_modulation():
-    env, film, obs = _network("film")
+    env, film, obs = _network("scaled", film=True)
     params = init_params(film, jax.random.PRNGKey(0), env.observation_shape)
 
     def loss(p):
@@ -248,7 +276,7 @@ def test_masked_network_never_samples_a_no_op_and_needs_a_gathering_grid():
     [
         ("preference_input", "weighted"),
         ("preference_input", "scaled"),
-        ("preference_input", "film"),
+        ("film", True),
         ("egocentric", True),
         ("mask_no_ops", True),
         ("space_to_depth", 2),

@@ -26,7 +26,6 @@ from gpbppo.networks.actor_critic import (
     update_observation_stats,
 )
 from gpbppo.networks.grid_inputs import (
-    FILM,
     PLANES,
     PREFERENCE_INPUTS,
     SCALED,
@@ -43,7 +42,6 @@ from gpbppo.networks.grid_inputs import (
 from gpbppo.networks.layers import Conv3x3, conv3x3, dense, heads, modulate
 
 __all__ = [
-    "FILM",
     "HEAD_ROLES",
     "OBS_CLIP",
     "OBS_STATS",

@@ -20,7 +20,6 @@ import numpy as np
 from gpbppo.distributions import Categorical, Distribution, GaussianHead
 from gpbppo.mixed_precision import FLOAT32
 from gpbppo.networks.grid_inputs import (
-    FILM,
     SCALED,
     WEIGHTED,
     augment,
@@ -54,9 +53,11 @@ class ActorCritic(nn.Module):
             (``PREFERENCE_INPUTS``): "planes", the thesis' ``K`` constant planes; "weighted",
             those plus one plane holding each cell's item value ``sum_k w_k items_k`` (needs
             ``item_channels``); "scaled", "weighted" with each item plane ``k`` scaled by
-            ``w_k`` in place (an objective of weight 0 is not seen at all); "film", the
-            thesis' planes plus FiLM (Perez et al., 2018) of every conv and the dense trunk:
-            features scaled by ``1 + gamma(w)`` and shifted by ``beta(w)``.
+            ``w_k`` in place (an objective of weight 0 is not seen at all).
+        film: FiLM (Perez et al., 2018) of every conv and the dense trunk by ``w``, on top of
+            any ``preference_input``: features scaled by ``1 + gamma(w)`` and shifted by
+            ``beta(w)`` before the ReLU (zero-initialised, so it starts as the network
+            without it).
         item_channels: ``(first, stop)`` of the observation's item planes, one per objective
             (the gathering grids': ``GatheringEnv.item_channels``); for "weighted" and
             "scaled".
@@ -80,6 +81,7 @@ class ActorCritic(nn.Module):
     head_features: int = 128
     precision: str = FLOAT32
     preference_input: str = "planes"
+    film: bool = False
     item_channels: tuple[int, int] | None = None
     egocentric: bool = False
     agent_channel: int | None = None
@@ -107,7 +109,7 @@ class ActorCritic(nn.Module):
             x = jnp.concatenate([x, space_to_depth(values_plane, self.space_to_depth)], -1)
         x = x.reshape(-1, *x.shape[-3:])
         w = preference.reshape(-1, preference.shape[-1])
-        film = self.preference_input == FILM
+        film = self.film
         for i, features in enumerate(self.conv_features):
             # the first conv stays float32: it contracts only 9 (C + K) = 54-72 inputs per
             # output, too few for bf16 to pay for the casts (measured no faster)
@@ -311,6 +313,11 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
             "mask_no_ops needs the gathering grids' observation (free, agent and item planes); "
             f"this environment observes {tuple(env.observation_shape)}"
         )
+    if config.film and len(env.observation_shape) == 1:
+        raise ValueError(
+            "film modulates the grid network's convolutions; this environment observes "
+            f"vectors {tuple(env.observation_shape)}"
+        )
     if config.space_to_depth > 1 and len(env.observation_shape) == 1:
         raise ValueError(
             f"space_to_depth={config.space_to_depth} needs a grid observation; this "
@@ -341,6 +348,7 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
         head_features=config.head_features,
         precision=config.precision,
         preference_input=config.preference_input,
+        film=config.film,
         item_channels=getattr(env, "item_channels", None),
         egocentric=config.egocentric,
         agent_channel=getattr(env, "agent_channel", None),

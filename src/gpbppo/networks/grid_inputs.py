@@ -1,6 +1,6 @@
 """What the grid network sees (docs/spec.md §3.6): the thesis' preference planes, the ways the
 preference can also enter (``PREFERENCE_INPUTS``: a plane of item values, item planes scaled by
-``w``), the grid re-centred on the agent, its cells folded into channels, and the actions that
+``w``; FiLM by ``w``, on top of any of them, is a layer: ``layers.modulate``), the grid re-centred on the agent, its cells folded into channels, and the actions that
 would leave the agent in place.
 
 Every function is a fixed transform of the observation ``obs (..., H, W, C)`` (no parameters),
@@ -27,8 +27,8 @@ def augment(obs: jax.Array, preference: jax.Array) -> jax.Array:
     return jnp.concatenate([obs, planes.astype(obs.dtype)], axis=-1)
 
 
-PLANES, WEIGHTED, SCALED, FILM = "planes", "weighted", "scaled", "film"
-PREFERENCE_INPUTS = (PLANES, WEIGHTED, SCALED, FILM)
+PLANES, WEIGHTED, SCALED = "planes", "weighted", "scaled"
+PREFERENCE_INPUTS = (PLANES, WEIGHTED, SCALED)
 
 
 def check_preference_input(value: str, name: str = "preference_input") -> str:

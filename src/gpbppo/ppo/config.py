@@ -88,8 +88,12 @@ class PPOConfig:
     preference_input: str = "planes"
     """How the preference enters the grid network besides the heads' concatenation: "planes"
     (the thesis' K constant input planes), "weighted" (also a plane of each cell's item value
-    w . items), "scaled" ("weighted" with each item plane k multiplied by w_k, so an objective
-    of weight 0 is not seen) or "film" (also FiLM of every conv and the dense trunk by w)."""
+    w . items) or "scaled" ("weighted" with each item plane k multiplied by w_k, so an objective
+    of weight 0 is not seen)."""
+    film: bool = False
+    """Grid observations: FiLM (Perez et al., 2018) of every conv and the dense trunk by w, on
+    top of any ``preference_input`` (multiplicative conditioning; zero-initialised, so training
+    starts from the network without it). Off: the thesis' network."""
     relabel_preferences: int = 0
     """GPB PPO: each update also learns from its rollout under this many other preferences per
     environment (drawn from ``sampling``), with V-trace advantages and value targets from the
@@ -259,6 +263,9 @@ class PPOConfig:
         if unknown:
             raise ValueError(f"unknown config fields: {', '.join(sorted(unknown))}")
         data = dict(data)
+        if data.get("preference_input") == "film":
+            # runs of before FiLM became its own field: the thesis' planes with FiLM
+            data["preference_input"], data["film"] = "planes", True
         for name in ("conv_features", "mlp_features", "preference"):
             if data.get(name) is not None:
                 data[name] = tuple(data[name])
