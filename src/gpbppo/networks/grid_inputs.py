@@ -1,7 +1,8 @@
 """What the grid network sees (docs/spec.md §3.6): the thesis' preference planes, the ways the
 preference can also enter (``PREFERENCE_INPUTS``: a plane of item values, item planes scaled by
-``w``; FiLM by ``w``, on top of any of them, is a layer: ``layers.modulate``), the grid re-centred on the agent, its cells folded into channels, and the actions that
-would leave the agent in place.
+``w``; FiLM by ``w``, on top of any of them, is a layer, ``layers.modulate``), the grid
+re-centred on the agent, its cells folded into channels, and the actions that would leave the
+agent in place.
 
 Every function is a fixed transform of the observation ``obs (..., H, W, C)`` (no parameters),
 so it is tested against the environment directly (tests/test_preference_input.py).
