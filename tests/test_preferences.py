@@ -154,3 +154,33 @@ def test_bad_samplings_are_refused_with_the_grammar(bad):
 
     with pytest.raises(ValueError, match="corners:P"):
         PPOConfig(sampling=bad).validate()
+
+
+def test_a_concentrated_dirichlet_draws_the_inside_of_the_simplex_more_often():
+    import jax
+
+    from gpbppo.preferences import make_sampler
+
+    key = jax.random.PRNGKey(0)
+    inner = np.asarray(make_sampler("dirichlet:2", 2)(key, (20000,)))
+    np.testing.assert_allclose(inner.sum(-1), 1.0, atol=1e-5)
+    assert (inner >= 0).all()
+    # two objectives: w_1 is Beta(A, A), variance 1 / (4 (2A + 1)): 1/20 at A = 2, 1/12 at 1
+    assert abs(inner[:, 0].var() - 1 / 20) < 0.003
+    assert abs(inner[:, 0].mean() - 0.5) < 0.01
+    uniform = np.asarray(make_sampler("dirichlet:1", 2)(key, (20000,)))
+    np.testing.assert_array_equal(uniform, np.asarray(make_sampler("float", 2)(key, (20000,))))
+    edges = np.asarray(make_sampler("dirichlet:0.5", 3)(key, (20000,)))
+    flat = np.asarray(make_sampler("float", 3)(key, (20000,)))
+    assert (edges.max(-1) > 0.9).mean() > 2 * (flat.max(-1) > 0.9).mean()
+
+
+@pytest.mark.parametrize(
+    "bad",
+    ["dirichlet", "dirichlet:", "dirichlet:0", "dirichlet:-1", "dirichlet:inf", "dirichlet:x"],
+)
+def test_bad_concentrations_are_refused_with_the_grammar(bad):
+    from gpbppo.ppo import PPOConfig
+
+    with pytest.raises(ValueError, match="dirichlet:A"):
+        PPOConfig(sampling=bad).validate()

@@ -16,8 +16,10 @@ import numpy as np
 SIMPLEX_TOL = 1e-6
 # the thesis' three training granularities (docs/spec.md §2)
 SAMPLINGS = ("float", "0.05", "0.1")
-# beyond the thesis: "corners:P" mixes Dirichlet(1) with the K corners (one-hot preferences)
+# beyond the thesis: "corners:P" mixes Dirichlet(1) with the K corners (one-hot preferences);
+# "dirichlet:A" is Dirichlet(A, ..., A), A > 1 drawing the inside of the simplex more often
 CORNERS = "corners"
+DIRICHLET = "dirichlet"
 
 # the selected preferences of the thesis' comparison (docs/spec.md §4.2)
 SELECTED_PREFERENCES: dict[int, tuple[tuple[float, ...], ...]] = {
@@ -116,9 +118,13 @@ def evaluation_grid(num_objectives: int) -> np.ndarray:
     return simplex_grid(num_objectives, 0.01)
 
 
-def sample_dirichlet(key: jax.Array, num_objectives: int, shape: tuple[int, ...] = ()) -> jax.Array:
-    """Uniform samples on the simplex (Dirichlet(1, ..., 1)): ``(*shape, K)``."""
-    return jax.random.dirichlet(key, jnp.ones((num_objectives,)), shape)
+def sample_dirichlet(
+    key: jax.Array, num_objectives: int, shape: tuple[int, ...] = (), concentration: float = 1.0
+) -> jax.Array:
+    """Samples of Dirichlet(A, ..., A) ``(*shape, K)``, ``A = concentration``: uniform on the
+    simplex at 1 (the thesis'), drawn towards its centre above 1, towards its corners below."""
+    alpha = jnp.full((num_objectives,), concentration, jnp.float32)
+    return jax.random.dirichlet(key, alpha, shape)
 
 
 def sample_grid(key: jax.Array, grid: jax.Array, shape: tuple[int, ...] = ()) -> jax.Array:
@@ -127,17 +133,22 @@ def sample_grid(key: jax.Array, grid: jax.Array, shape: tuple[int, ...] = ()) ->
     return grid[index]
 
 
+def _parameter(sampling: str, family: str) -> float | None:
+    """The number after ``family:`` in ``sampling`` (NaN where it is not a number); None
+    where ``sampling`` is not of that family."""
+    if not isinstance(sampling, str) or not sampling.startswith(family + ":"):
+        return None
+    try:
+        return float(sampling[len(family) + 1 :])
+    except ValueError:
+        return float("nan")
+
+
 def corner_probability(sampling: str) -> float | None:
     """``P`` of a ``"corners:P"`` sampling (a number in [0, 1]); None for any other text.
     ``ValueError`` for a ``corners:`` sampling whose ``P`` is not such a number."""
-    if not isinstance(sampling, str) or not sampling.startswith(CORNERS + ":"):
-        return None
-    text = sampling[len(CORNERS) + 1 :]
-    try:
-        p = float(text)
-    except ValueError:
-        p = float("nan")
-    if not 0.0 <= p <= 1.0:  # NaN fails too
+    p = _parameter(sampling, CORNERS)
+    if p is not None and not 0.0 <= p <= 1.0:  # NaN fails too
         raise ValueError(
             f"sampling {sampling!r}: the corner probability P of corners:P must be a number in "
             "[0, 1] (e.g. corners:0.2)"
@@ -145,13 +156,27 @@ def corner_probability(sampling: str) -> float | None:
     return p
 
 
+def dirichlet_concentration(sampling: str) -> float | None:
+    """``A`` of a ``"dirichlet:A"`` sampling (a finite number > 0); None for any other text.
+    ``ValueError`` for a ``dirichlet:`` sampling whose ``A`` is not such a number."""
+    a = _parameter(sampling, DIRICHLET)
+    if a is not None and not 0.0 < a < float("inf"):  # NaN fails too
+        raise ValueError(
+            f"sampling {sampling!r}: the concentration A of dirichlet:A must be a number > 0 "
+            "(e.g. dirichlet:2)"
+        )
+    return a
+
+
 def validate_sampling(sampling: str, name: str = "sampling") -> str:
     """``sampling`` if it names a training distribution, else ``ValueError`` listing them."""
     if sampling in SAMPLINGS or corner_probability(sampling) is not None:
         return sampling
+    if dirichlet_concentration(sampling) is not None:
+        return sampling
     raise ValueError(
-        f"{name} must be one of {', '.join(SAMPLINGS)} or {CORNERS}:P (P in [0, 1]), "
-        f"got {sampling!r}"
+        f"{name} must be one of {', '.join(SAMPLINGS)}, {CORNERS}:P (P in [0, 1]) or "
+        f"{DIRICHLET}:A (A > 0), got {sampling!r}"
     )
 
 
@@ -176,7 +201,8 @@ def make_sampler(
     """A pure ``sample(key, shape) -> (*shape, K)`` for a training distribution.
 
     ``"float"``: Dirichlet(1); ``"0.05"`` / ``"0.1"``: uniform over that simplex grid;
-    ``"corners:P"``: a corner with probability ``P``, else Dirichlet(1).
+    ``"corners:P"``: a corner with probability ``P``, else Dirichlet(1); ``"dirichlet:A"``:
+    Dirichlet(A, ..., A).
     """
     validate_sampling(sampling)
     if sampling == "float":
@@ -184,6 +210,9 @@ def make_sampler(
     if sampling in ("0.05", "0.1"):
         grid = jnp.asarray(simplex_grid(num_objectives, float(sampling)))
         return lambda key, shape=(): sample_grid(key, grid, shape)
+    a = dirichlet_concentration(sampling)
+    if a is not None:
+        return lambda key, shape=(): sample_dirichlet(key, num_objectives, shape, a)
     p = corner_probability(sampling)
     return lambda key, shape=(): sample_with_corners(key, num_objectives, p, shape)
 

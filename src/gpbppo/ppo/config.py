@@ -73,7 +73,9 @@ class PPOConfig:
     """Gradients are clipped to this global norm before each Adam step."""
     sampling: str = "float"
     """Training preference distribution: "float" (Dirichlet(1)), "0.05" or "0.1" (simplex grids),
-    or "corners:P" (a one-hot corner with probability P, else Dirichlet(1))."""
+    "corners:P" (a one-hot corner with probability P, else Dirichlet(1)) or "dirichlet:A"
+    (Dirichlet(A, ..., A): A > 1 draws the inside of the simplex more often, A < 1 its
+    edges)."""
     preference: tuple[float, ...] | None = None
     """Fixed preference for every environment: standard PPO. ``None``: GPB PPO (sampled)."""
     resample_every: int = 4
