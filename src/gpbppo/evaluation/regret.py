@@ -13,7 +13,7 @@ telescope, ``V*(s_T, 0) = 0``): the gap to the optimum, split over the steps whe
 Summed by step index over episodes, they tell whether a policy loses its points in the opening
 choice of a route, steadily along it, or in the end game.
 
-Cost: one ``optimal_plans`` per step index over the ``E`` states reached there (``T + 1``
+Cost: one ``optimal_plans`` per step index over the ``E`` states reached there (``T``
 calls), a few seconds per 1000 gather-2obj episodes per step; the states late in an episode
 have few items within reach and are cheap.
 """
