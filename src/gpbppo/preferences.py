@@ -172,7 +172,7 @@ def validate_sampling(sampling: str, name: str = "sampling") -> str:
     """``sampling`` if it names a training distribution, else ``ValueError`` listing them."""
     if sampling in SAMPLINGS or corner_probability(sampling) is not None:
         return sampling
-    if dirichlet_concentration(sampling) is not None:
+    if dirichlet_concentration(sampling) is not None:  # raises on a bad A, as corners on P
         return sampling
     raise ValueError(
         f"{name} must be one of {', '.join(SAMPLINGS)}, {CORNERS}:P (P in [0, 1]) or "
