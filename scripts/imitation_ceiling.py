@@ -1,0 +1,98 @@
+"""What can the network reach when it is told the optimal actions? (the imitation ceiling)
+
+    python scripts/imitation_ceiling.py [--env gather-2obj] [--preset aligned]
+        [--set FIELD=VALUE ...] [--init RUN] [--rounds 4] [--episodes 1000] [--epochs 5]
+        [--preference 0.7,0.3 ...] [--eval-episodes 1000] [--seed 0] [--out X.json]
+
+Trains the network of a preset (or of the run ``--init`` names, from its parameters) by
+DAgger on the exact optimum's actions (``gpbppo.experiments.imitation``): each round plays
+``--episodes`` episodes at preferences from the preset's training distribution, labels every
+state with the actions that keep an optimal plan open and trains ``--epochs`` passes over
+all states labelled so far. After each round it prints the share of states whose most likely
+action is optimal and the paired % of the optimum at each preference, sampled and greedy, on
+the episodes ``gpbppo evaluate --seed 0`` plays (those every ablation arm is scored on).
+
+Why a script, not a command: a diagnostic of the gathering grids used to choose the ablation's
+arms (docs/results/ablation), as ``scripts/step_regret.py`` is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from gpbppo.cli.fields import parse_overrides
+from gpbppo.experiments.imitation import dagger
+from gpbppo.policy import load_policy
+from gpbppo.ppo.config import PPOConfig
+
+DEFAULT_PREFERENCES = ([1.0, 0.0], [0.9, 0.1], [0.7, 0.3], [0.5, 0.5], [0.0, 1.0])
+
+
+def parse_preference(text: str) -> list[float]:
+    return [float(x) for x in text.split(",")]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="gather-2obj")
+    parser.add_argument("--preset", default="aligned")
+    parser.add_argument("--set", action="append", metavar="FIELD=VALUE", dest="overrides")
+    parser.add_argument("--init", help="a run or checkpoint: its config and parameters")
+    parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--episodes", type=int, default=1000, help="played per round")
+    parser.add_argument("--epochs", type=int, default=5, help="passes over the set per round")
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--preference", action="append", type=parse_preference)
+    parser.add_argument("--eval-episodes", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", help="write the rounds' rows as JSON here")
+    args = parser.parse_args()
+    params = None
+    if args.init:
+        policy = load_policy(args.init)
+        config, params = policy.config, policy.params
+    else:
+        overrides = parse_overrides(args.overrides)
+        config = PPOConfig.from_preset(args.preset, env_id=args.env, **overrides).validate()
+    preferences = np.asarray(args.preference or DEFAULT_PREFERENCES, np.float32)
+    start = time.perf_counter()
+    _, rows = dagger(
+        config,
+        rounds=args.rounds,
+        episodes=args.episodes,
+        epochs=args.epochs,
+        preferences=preferences,
+        eval_episodes=args.eval_episodes,
+        batch_size=args.batch_size,
+        learning_rate=args.lr,
+        seed=args.seed,
+        params=params,
+    )
+    seconds = time.perf_counter() - start
+    labels = [str([float(x) for x in w]) for w in preferences]
+    header = "| round | states | loss | optimal argmax | " + " | ".join(labels) + " |"
+    print(header)
+    print("|" + "---|" * (header.count("|") - 1))
+    for row in rows:
+        cells = [
+            f"{100 * s['fraction_of_optimum']:.1f} ({100 * g['fraction_of_optimum']:.1f})"
+            for s, g in zip(row["sampled"], row["greedy"], strict=True)
+        ]
+        print(
+            f"| {row['round']} | {row['states']} | {row['loss']:.4f} "
+            f"| {100 * row['accuracy']:.1f}% | " + " | ".join(cells) + " |"
+        )
+    print(f"% of the optimum sampled (greedy); {seconds:.0f} s")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump({"args": vars(args), "seconds": seconds, "rounds": rows}, f, indent=1)
+        print(f"rows: {args.out}")
+
+
+if __name__ == "__main__":
+    main()

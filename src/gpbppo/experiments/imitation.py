@@ -1,0 +1,309 @@
+"""How good can the network be? Behaviour cloning of the exact optimum (the imitation ceiling).
+
+The ablation (docs/results/ablation) asks what keeps a trained policy a few points below the
+exact optimum between the corners. Two causes look the same from the returns: the network
+cannot *represent* a better policy (its inputs, its depth, its receptive field), or PPO does
+not *find* it (credit assignment, exploration, the critic). Imitation separates them. On the
+gathering grids the optimum of every state is exact (``optimum.optimal_plans``) and the
+dynamics are deterministic, so the optimal actions of a state are known:
+
+    a is optimal at (s, h steps to go)  <=>  w . r(s, a) + V*(s', h - 1) = V*(s, h),
+
+taking the largest left side over the actions for ``V*(s, h)``. A network of the run's
+architecture trained to put its probability on those actions (``clone``: the loss is
+``-log sum_{a optimal} pi(a | s, w)``, so ties cost nothing whichever optimal action it picks)
+on the states it visits itself (DAgger, Ross et al. 2011, with the expert's share at 0: each
+round plays the current network, labels what it saw and trains on everything seen so far, so
+the states are those the policy reaches, not only the expert's) shows what that architecture
+can reach given perfect credit. Scored as every arm is, the paired fraction of the optimum on
+``gpbppo evaluate``'s episodes, it is a ceiling for the RL arms of the same network: an arm
+that sits far below it is an optimisation problem, one at it a representation problem.
+
+Cost: labelling a state takes one ``optimal_plans`` call per action over the successors
+(batched by steps to go), about 1.3 s per 1000 successors of a fresh gather-2obj layout on 2
+cores; training is one forward and backward pass per sample and epoch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from gpbppo.envs.gathering import GatheringEnv
+from gpbppo.envs.registry import load_env
+from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
+from gpbppo.evaluation.optimum import optimal_plans, preference_weights
+from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
+from gpbppo.evaluation.rollout import evaluate
+from gpbppo.networks import init_params, make_network
+from gpbppo.policy import policy_from_params
+from gpbppo.ppo.config import PPOConfig
+from gpbppo.preferences import make_sampler
+
+# an action whose value is within this of the best counts as optimal: values are sums of at
+# most a few dozen float64 weights, so exact ties differ by ~1e-15
+TIE_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """Labelled states: what the expert would do in each.
+
+    Attributes:
+        observations: ``(N, *obs_shape)`` float32, what the network sees.
+        preferences: ``(N, K)`` float32, the preference of the episode.
+        optimal: ``(N, A)`` bool, the actions that keep an optimal plan open (at least one
+            per state that is not a no-op).
+    """
+
+    observations: np.ndarray
+    preferences: np.ndarray
+    optimal: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.observations)
+
+    def __add__(self, other: Demonstrations) -> Demonstrations:
+        return Demonstrations(
+            np.concatenate([self.observations, other.observations]),
+            np.concatenate([self.preferences, other.preferences]),
+            np.concatenate([self.optimal, other.optimal]),
+        )
+
+
+def record_state(env, env_params, step):
+    """``run_episodes``' record: the observation, the state and the step index."""
+    return step.observation, step.state, step.t
+
+
+@partial(jax.jit, static_argnames="env")
+def successors(env, env_params, states):
+    """Every action's outcome from ``N`` states (leaves ``(N, ...)``): the agent's cell ``(N,
+    A, 2)``, the items ``(N, A, H, W)`` and the reward vector ``(N, A, K)``."""
+    actions = jnp.arange(env.num_actions, dtype=jnp.int32)
+    key = jax.random.PRNGKey(0)  # the dynamics are deterministic; step ignores it
+
+    def outcomes(state):
+        def one(action):
+            _, nxt, reward, _, _ = env.step(key, state, action, env_params)
+            return nxt.agent_pos, nxt.items, reward
+
+        return jax.vmap(one)(actions)
+
+    return jax.vmap(outcomes)(states)
+
+
+def action_values(
+    walls: np.ndarray,
+    next_pos: np.ndarray,
+    next_items: np.ndarray,
+    rewards: np.ndarray,
+    preferences: np.ndarray,
+    steps_left: np.ndarray,
+) -> np.ndarray:
+    """``Q*(s, a) = w . r(s, a) + V*(s', h - 1)`` ``(N, A)`` float64 from the successors of
+    ``N`` states (``successors``) with ``steps_left (N,)`` = ``h >= 1`` steps to go before
+    the action and ``preferences (N, K)``; one ``optimal_plans`` call per distinct ``h``."""
+    n, num_actions = rewards.shape[:2]
+    w = np.asarray(preferences, np.float64)
+    gains = np.einsum("nak,nk->na", np.asarray(rewards, np.float64), w)
+    future = np.zeros((n, num_actions))
+    weights = preference_weights(next_items, w[:, None, :])  # (N, A, H, W)
+    for h in np.unique(steps_left):
+        if h < 1:
+            raise ValueError(f"a state to label needs a step to go, got {h}")
+        rows = np.flatnonzero(steps_left == h)
+        plans = optimal_plans(
+            walls,
+            next_pos[rows].reshape(-1, 2),
+            next_items[rows].reshape(-1, *walls.shape),
+            weights[rows].reshape(-1, *walls.shape),
+            int(h) - 1,
+        )
+        future[rows] = plans.returns.reshape(len(rows), num_actions)
+    return gains + future
+
+
+def optimal_actions(values: np.ndarray) -> np.ndarray:
+    """``(N, A)`` bool: the actions whose value ``(N, A)`` is the best of their row."""
+    return values >= values.max(1, keepdims=True) - TIE_TOLERANCE
+
+
+def demonstrations(network, params, env, env_params, preferences, keys, greedy=False):
+    """Play one episode per key ``(E,)`` at ``preferences (E, K)`` with the network (actions
+    sampled, or the most likely with ``greedy``) and label every state it visited with the
+    expert's actions: ``Demonstrations`` of ``E * T`` states."""
+    horizon = int(env_params.max_steps)
+    out = run_episodes(
+        Actor(network, params, greedy=greedy),
+        env,
+        env_params,
+        Constant(jnp.asarray(preferences, jnp.float32)),
+        keys,
+        horizon,
+        record=record_state,
+        preference_axis=0,
+    )
+    observations, states, t = out.steps  # (E, T, ...)
+    flat = jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), states)
+    next_pos, next_items, rewards = (np.asarray(x) for x in successors(env, env_params, flat))
+    prefs = np.repeat(np.asarray(preferences, np.float32), horizon, axis=0)
+    steps_left = horizon - np.asarray(t).reshape(-1)
+    values = action_values(
+        np.asarray(env_params.walls), next_pos, next_items, rewards, prefs, steps_left
+    )
+    obs = np.asarray(observations)
+    return Demonstrations(
+        observations=obs.reshape(-1, *obs.shape[2:]),
+        preferences=prefs,
+        optimal=optimal_actions(values),
+    )
+
+
+def imitation_loss(network, params, observations, preferences, optimal):
+    """``-log sum_{a optimal} pi(a | s, w)``, the mean over the batch, and the share of states
+    whose most likely action is optimal."""
+    logits, _ = network.apply(params, observations, preferences)
+    log_probs = jax.nn.log_softmax(logits)
+    on_optimal = jax.nn.logsumexp(jnp.where(optimal, log_probs, -jnp.inf), axis=-1)
+    best = jnp.take_along_axis(optimal, logits.argmax(-1)[:, None], axis=-1)[:, 0]
+    return -on_optimal.mean(), best.mean()
+
+
+@partial(jax.jit, static_argnames=("network", "optimizer"))
+def _train_step(network, optimizer, params, opt_state, batch):
+    (loss, accuracy), grads = jax.value_and_grad(
+        lambda p: imitation_loss(network, p, *batch), has_aux=True
+    )(params)
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, loss, accuracy
+
+
+def clone(
+    network,
+    params,
+    data: Demonstrations,
+    epochs: int,
+    batch_size: int,
+    learning_rate: float,
+    key: jax.Array,
+    max_grad_norm: float = 0.5,
+) -> tuple[dict, dict]:
+    """Train ``params`` on ``data`` for ``epochs`` passes in shuffled minibatches (Adam, the
+    rate decayed linearly to 0 over the passes, gradients clipped as PPO's are); returns the
+    parameters and ``{"loss", "accuracy"}`` of the last pass (its mean over minibatches)."""
+    n = len(data)
+    batches = max(1, n // batch_size)
+    schedule = optax.linear_schedule(learning_rate, 0.0, epochs * batches)
+    optimizer = optax.chain(
+        optax.clip_by_global_norm(max_grad_norm), optax.adam(schedule, eps=1e-5)
+    )
+    opt_state = optimizer.init(params)
+    arrays = (data.observations, data.preferences, data.optimal)
+    losses, accuracies = [], []
+    for _ in range(epochs):
+        key, sub = jax.random.split(key)
+        order = np.asarray(jax.random.permutation(sub, n))[: batches * batch_size]
+        losses, accuracies = [], []
+        for b in range(batches):
+            rows = order[b * batch_size : (b + 1) * batch_size]
+            batch = tuple(jnp.asarray(a[rows]) for a in arrays)
+            params, opt_state, loss, accuracy = _train_step(
+                network, optimizer, params, opt_state, batch
+            )
+            losses.append(loss)
+            accuracies.append(accuracy)
+    return params, {
+        "loss": float(np.mean(losses)),
+        "accuracy": float(np.mean(accuracies)),
+    }
+
+
+def score(policy, preferences, episodes: int, greedy: bool = False) -> list[dict]:
+    """``policy``'s paired fraction of the optimum at each of ``preferences (P, K)`` on the
+    episodes ``gpbppo evaluate --seed 0`` plays (``paired.paired_summary``'s rows)."""
+    key = jax.random.PRNGKey(0)
+    results = evaluate(policy, preferences, episodes, key, greedy=greedy)
+    return paired_summary(results, evaluation_optimum(policy, results, key))
+
+
+def dagger(
+    config: PPOConfig,
+    rounds: int,
+    episodes: int,
+    epochs: int,
+    preferences,
+    eval_episodes: int = 1000,
+    batch_size: int = 256,
+    learning_rate: float = 1e-3,
+    seed: int = 0,
+    params=None,
+    log=print,
+) -> tuple[dict, list[dict]]:
+    """Clone the exact optimum into the network ``config`` describes, DAgger-style.
+
+    Each of ``rounds`` rounds plays ``episodes`` episodes with the current network (actions
+    sampled) at preferences drawn from ``config.sampling`` (the distribution GPB PPO trains
+    on), labels the states with the optimal actions, adds them to all earlier rounds' and
+    trains ``epochs`` passes over the whole set; then scores the network at ``preferences (P,
+    K)`` as the ablation scores an arm (``score``, sampled and greedy). ``params``: start from
+    these (a trained run's) instead of a fresh initialisation.
+
+    Returns the parameters and one row per round: ``round``, ``states`` (the set's size),
+    ``loss`` and ``accuracy`` (the last pass's; accuracy: the share of states whose most
+    likely action is optimal), ``sampled`` and ``greedy`` (``score``'s rows).
+    """
+    loaded = load_env(config.env_id, config.rollout, config.observe_time)
+    env, env_params = loaded.env, loaded.params
+    if not isinstance(env, GatheringEnv):
+        raise ValueError(f"imitation needs a gathering grid's exact optimum, not {config.env_id}")
+    network = make_network(config, env)
+    key = jax.random.PRNGKey(seed)
+    key, init_key = jax.random.split(key)
+    if params is None:
+        params = init_params(network, init_key, env.observation_shape)
+    sample = make_sampler(config.sampling, env.num_objectives)
+    data, rows = None, []
+    for r in range(rounds):
+        key, pref_key, play_key, train_key = jax.random.split(key, 4)
+        played = demonstrations(
+            network,
+            params,
+            env,
+            env_params,
+            sample(pref_key, (episodes,)),
+            jax.random.split(play_key, episodes),
+        )
+        data = played if data is None else data + played
+        params, fit = clone(network, params, data, epochs, batch_size, learning_rate, train_key)
+        policy = policy_from_params(config, params, env=env, env_params=env_params)
+        row = {"round": r + 1, "states": len(data), **fit}
+        row["sampled"] = score(policy, preferences, eval_episodes)
+        row["greedy"] = score(policy, preferences, eval_episodes, greedy=True)
+        rows.append(row)
+        fractions = " ".join(f"{100 * x['fraction_of_optimum']:.1f}" for x in row["sampled"])
+        log(
+            f"round {r + 1}: {len(data)} states, loss {fit['loss']:.4f}, "
+            f"optimal argmax {100 * fit['accuracy']:.1f}%, % of optimum {fractions}"
+        )
+    return params, rows
+
+
+__all__ = [
+    "TIE_TOLERANCE",
+    "Demonstrations",
+    "action_values",
+    "clone",
+    "dagger",
+    "demonstrations",
+    "imitation_loss",
+    "optimal_actions",
+    "record_state",
+    "score",
+    "successors",
+]
