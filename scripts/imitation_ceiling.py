@@ -28,6 +28,7 @@ from gpbppo.cli.fields import parse_overrides
 from gpbppo.experiments.imitation import dagger
 from gpbppo.policy import load_policy
 from gpbppo.ppo.config import PPOConfig
+from gpbppo.preferences import format_preference
 
 DEFAULT_PREFERENCES = ([1.0, 0.0], [0.9, 0.1], [0.7, 0.3], [0.5, 0.5], [0.0, 1.0])
 
@@ -74,7 +75,7 @@ def main() -> None:
         params=params,
     )
     seconds = time.perf_counter() - start
-    labels = [str([float(x) for x in w]) for w in preferences]
+    labels = [format_preference(w) for w in preferences]
     header = "| round | states | loss | optimal argmax | " + " | ".join(labels) + " |"
     print(header)
     print("|" + "---|" * (header.count("|") - 1))
