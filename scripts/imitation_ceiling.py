@@ -2,13 +2,15 @@
 
     python scripts/imitation_ceiling.py [--env gather-2obj] [--preset aligned]
         [--set FIELD=VALUE ...] [--init RUN] [--rounds 4] [--episodes 1000] [--epochs 5]
-        [--preference 0.7,0.3 ...] [--eval-episodes 1000] [--seed 0] [--out X.json]
+        [--loss regret|cross_entropy] [--preference 0.7,0.3 ...] [--eval-episodes 1000]
+        [--seed 0] [--out X.json] [--save NET.npz]
 
 Trains the network of a preset (or of the run ``--init`` names, from its parameters) by
 DAgger on the exact optimum's actions (``gpbppo.experiments.imitation``): each round plays
 ``--episodes`` episodes at preferences from the preset's training distribution, labels every
-state with the actions that keep an optimal plan open and trains ``--epochs`` passes over
-all states labelled so far. After each round it prints the share of states whose most likely
+state with what each action gives away against the exact optimum and trains ``--epochs``
+passes of ``--loss`` over all states labelled so far (the policy's expected regret, or the
+cross-entropy of its mass on the optimal actions). After each round it prints the share of states whose most likely
 action is optimal and the paired % of the optimum at each preference, sampled and greedy, on
 the episodes ``gpbppo evaluate --seed 0`` plays (those every ablation arm is scored on).
 
@@ -21,11 +23,13 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
+from gpbppo.checkpoint import save_checkpoint
 from gpbppo.cli.fields import parse_overrides
-from gpbppo.experiments.imitation import dagger
+from gpbppo.experiments.imitation import LOSSES, REGRET, dagger
 from gpbppo.policy import load_policy
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.preferences import format_preference
@@ -48,10 +52,22 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=5, help="passes over the set per round")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument(
+        "--loss",
+        choices=LOSSES,
+        default=REGRET,
+        help="regret: the expected regret of the policy's action (a mistake costs what it "
+        "gives away); cross_entropy: -log of the probability on the optimal actions",
+    )
     parser.add_argument("--preference", action="append", type=parse_preference)
     parser.add_argument("--eval-episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="write the rounds' rows as JSON here")
+    parser.add_argument(
+        "--save",
+        help="write the trained network as a checkpoint file (.npz) that gpbppo evaluate, "
+        "load_policy and --init read",
+    )
     args = parser.parse_args()
     params = None
     if args.init:
@@ -62,7 +78,7 @@ def main() -> None:
         config = PPOConfig.from_preset(args.preset, env_id=args.env, **overrides).validate()
     preferences = np.asarray(args.preference or DEFAULT_PREFERENCES, np.float32)
     start = time.perf_counter()
-    _, rows = dagger(
+    trained, rows = dagger(
         config,
         rounds=args.rounds,
         episodes=args.episodes,
@@ -73,10 +89,12 @@ def main() -> None:
         learning_rate=args.lr,
         seed=args.seed,
         params=params,
+        loss=args.loss,
     )
     seconds = time.perf_counter() - start
     labels = [format_preference(w) for w in preferences]
     header = "| round | states | loss | optimal argmax | " + " | ".join(labels) + " |"
+    print(f"loss: {args.loss}")
     print(header)
     print("|" + "---|" * (header.count("|") - 1))
     for row in rows:
@@ -89,6 +107,10 @@ def main() -> None:
             f"| {100 * row['accuracy']:.1f}% | " + " | ".join(cells) + " |"
         )
     print(f"% of the optimum sampled (greedy); {seconds:.0f} s")
+    if args.save:
+        meta = {"config": config.to_dict(), "env_id": config.env_id, "imitation": vars(args)}
+        save_checkpoint(Path(args.save), {"params": trained}, meta)
+        print(f"network: {args.save}")
     if args.out:
         with open(args.out, "w") as f:
             json.dump({"args": vars(args), "seconds": seconds, "rounds": rows}, f, indent=1)

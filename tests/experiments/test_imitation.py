@@ -17,16 +17,21 @@ from conftest import SMALL_NET, scene
 import gpbppo
 from gpbppo.evaluation.optimum import optimal_plans, preference_weights
 from gpbppo.experiments.imitation import (
+    CROSS_ENTROPY,
+    REGRET,
     Demonstrations,
+    action_regrets,
     action_values,
     clone,
     dagger,
     demonstrations,
     imitation_loss,
     optimal_actions,
+    score,
     successors,
 )
 from gpbppo.networks import init_params, make_network
+from gpbppo.policy import load_policy
 from gpbppo.ppo.config import PPOConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -84,6 +89,8 @@ def test_a_corridor_has_one_optimal_action_worked_out_by_hand():
     others = np.delete(values, COLLECT_LEFT)
     np.testing.assert_allclose(others, 0.7, atol=1e-9)
     assert optimal_actions(values[None])[0].tolist() == [a == COLLECT_LEFT for a in range(8)]
+    regrets = action_regrets(values[None])[0]  # each other first step gives 0.3 away
+    np.testing.assert_allclose(regrets, [0.3 * (a != COLLECT_LEFT) for a in range(8)], atol=1e-9)
     # with one step to go, the only item within reach is the one to collect at once
     values = action_values(walls, *found, w, np.array([1]))[0]
     assert np.flatnonzero(optimal_actions(values[None])[0]).tolist() == [COLLECT_LEFT]
@@ -97,21 +104,39 @@ class _Logits:
         return params, None
 
 
-def test_the_loss_charges_only_the_mass_off_the_optimal_actions():
-    optimal = jnp.array([[True, True, False, False]] * 2)
+def test_the_cross_entropy_charges_only_the_mass_off_the_optimal_actions():
+    regrets = jnp.array([[0.0, 0.0, 1.0, 0.1]] * 2)
     obs = prefs = jnp.zeros((2, 1))
+
+    def loss(logits):
+        return imitation_loss(_Logits, logits, obs, prefs, regrets, CROSS_ENTROPY)
+
     on_one = jnp.array([[20.0, 0.0, 0.0, 0.0], [0.0, 20.0, 0.0, 0.0]])  # either optimal one
-    loss, accuracy = imitation_loss(_Logits, on_one, obs, prefs, optimal)
-    assert float(loss) < 1e-7 and float(accuracy) == 1.0
+    value, accuracy = loss(on_one)
+    assert float(value) < 1e-7 and float(accuracy) == 1.0
     split = jnp.array([[20.0, 20.0, 0.0, 0.0]] * 2)  # ties cost nothing, however split
-    assert float(imitation_loss(_Logits, split, obs, prefs, optimal)[0]) < 1e-7
-    uniform = jnp.zeros((2, 4))
-    assert float(imitation_loss(_Logits, uniform, obs, prefs, optimal)[0]) == pytest.approx(
-        np.log(2.0)
-    )
-    wrong = jnp.array([[0.0, 0.0, 20.0, 0.0]] * 2)
-    loss, accuracy = imitation_loss(_Logits, wrong, obs, prefs, optimal)
-    assert float(loss) > 19.0 and float(accuracy) == 0.0
+    assert float(loss(split)[0]) < 1e-7
+    assert float(loss(jnp.zeros((2, 4)))[0]) == pytest.approx(np.log(2.0))
+    # a mistake costs the same, whatever it gives away
+    cheap, dear = jnp.array([[0.0, 0.0, 0.0, 20.0]] * 2), jnp.array([[0.0, 0.0, 20.0, 0.0]] * 2)
+    assert float(loss(cheap)[0]) == pytest.approx(float(loss(dear)[0]), rel=1e-4)
+    assert float(loss(dear)[0]) > 19.0 and float(loss(dear)[1]) == 0.0
+
+
+def test_the_regret_loss_is_the_expected_regret_of_the_policys_action():
+    regrets = jnp.array([[0.0, 0.0, 1.0, 0.1]] * 2)
+    obs = prefs = jnp.zeros((2, 1))
+
+    def loss(logits):
+        return float(imitation_loss(_Logits, logits, obs, prefs, regrets, REGRET)[0])
+
+    assert loss(jnp.array([[20.0, 20.0, 0.0, 0.0]] * 2)) < 1e-7
+    assert loss(jnp.zeros((2, 4))) == pytest.approx(1.1 / 4)
+    # a mistake costs what it gives away
+    assert loss(jnp.array([[0.0, 0.0, 0.0, 30.0]] * 2)) == pytest.approx(0.1, rel=1e-4)
+    assert loss(jnp.array([[0.0, 0.0, 30.0, 0.0]] * 2)) == pytest.approx(1.0, rel=1e-4)
+    with pytest.raises(ValueError, match="loss must be one of"):
+        imitation_loss(_Logits, jnp.zeros((2, 4)), obs, prefs, regrets, "hinge")
 
 
 def _small_config():
@@ -129,12 +154,15 @@ def test_cloning_fits_the_labels_of_the_states_it_was_given():
     )
     assert isinstance(data, Demonstrations) and len(data) == 16 * int(params.max_steps)
     assert len(data + data) == 2 * len(data)
-    before = imitation_loss(network, net_params, data.observations, data.preferences, data.optimal)
-    trained, fit = clone(network, net_params, data, 40, 64, 3e-3, jax.random.PRNGKey(2))
-    after = imitation_loss(network, trained, data.observations, data.preferences, data.optimal)
-    assert float(after[0]) < 0.5 * float(before[0])
-    assert float(after[1]) > float(before[1]) + 0.15
-    assert fit["accuracy"] == pytest.approx(float(after[1]), abs=0.1)
+    assert (data.regrets >= 0).all() and data.optimal.any(1).all()
+    batch = (data.observations, data.preferences, data.regrets)
+    for loss in (REGRET, CROSS_ENTROPY):
+        before = imitation_loss(network, net_params, *batch, loss)
+        trained, fit = clone(network, net_params, data, 40, 64, 3e-3, jax.random.PRNGKey(2), loss)
+        after = imitation_loss(network, trained, *batch, loss)
+        assert float(after[0]) < (0.5 if loss == CROSS_ENTROPY else 0.7) * float(before[0]), loss
+        assert float(after[1]) > float(before[1]) + 0.15, loss
+        assert fit["accuracy"] == pytest.approx(float(after[1]), abs=0.1)
 
 
 def test_imitation_refuses_an_environment_without_an_exact_optimum():
@@ -155,6 +183,7 @@ def test_the_script_prints_a_row_per_round_and_writes_them(tmp_path, capsys, mon
     net += ["--set", "trunk_features=16", "--set", "head_features=16"]
     argv = ["imitation_ceiling.py", *net, "--rounds", "2", "--episodes", "8", "--epochs", "1"]
     argv += ["--preference", "0.7,0.3", "--eval-episodes", "10", "--out", str(out)]
+    argv += ["--loss", "cross_entropy", "--save", str(tmp_path / "net.npz")]
     monkeypatch.setattr(sys, "argv", argv)
     module.main()
     printed = capsys.readouterr().out
@@ -164,3 +193,8 @@ def test_the_script_prints_a_row_per_round_and_writes_them(tmp_path, capsys, mon
     for r in rounds:
         for kind in ("sampled", "greedy"):
             assert 0.0 < r[kind][0]["fraction_of_optimum"] <= 1.0
+    # the network it wrote reloads as a policy and plays the episodes it was scored on
+    policy = load_policy(tmp_path / "net.npz")
+    assert policy.config.trunk_features == 16 and not policy.config.egocentric
+    again = score(policy, np.array([[0.7, 0.3]], np.float32), 10)[0]["fraction_of_optimum"]
+    assert again == pytest.approx(rounds[-1]["sampled"][0]["fraction_of_optimum"])

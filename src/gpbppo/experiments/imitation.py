@@ -9,13 +9,20 @@ dynamics are deterministic, so the optimal actions of a state are known:
 
     a is optimal at (s, h steps to go)  <=>  w . r(s, a) + V*(s', h - 1) = V*(s, h),
 
-taking the largest left side over the actions for ``V*(s, h)``. A network of the run's
-architecture trained to put its probability on those actions (``clone``: the loss is
-``-log sum_{a optimal} pi(a | s, w)``, so ties cost nothing whichever optimal action it picks)
-on the states it visits itself (DAgger, Ross et al. 2011, with the expert's share at 0: each
-round plays the current network, labels what it saw and trains on everything seen so far, so
-the states are those the policy reaches, not only the expert's) shows what that architecture
-can reach given perfect credit. Scored as every arm is, the paired fraction of the optimum on
+taking the largest left side over the actions for ``V*(s, h)``, and each action's regret
+``V*(s, h) - Q*(s, a) >= 0`` is what it gives away (``evaluation.regret``). A network of the
+run's architecture trained on the states it visits itself (DAgger, Ross et al. 2011, with the
+expert's share at 0: each round plays the current network, labels what it saw and trains on
+everything seen so far, so the states are those the policy reaches, not only the expert's)
+shows what that architecture can reach given perfect credit. Two losses (``LOSSES``):
+
+- ``"regret"``: the policy's expected regret ``sum_a pi(a | s, w) regret(s, a)``. Summed over
+  an episode's states it is the expected gap to the optimum, so this is the return the
+  evaluation scores, with exact advantages in place of PPO's estimated ones: a mistake costs
+  what it gives away.
+- ``"cross_entropy"``: ``-log sum_{a optimal} pi(a | s, w)`` (ties cost nothing whichever
+  optimal action it picks); every mistake costs the same, however little it gives away.
+ Scored as every arm is, the paired fraction of the optimum on
 ``gpbppo evaluate``'s episodes, it is a ceiling for the RL arms of the same network: an arm
 that sits far below it is an optimisation problem, one at it a representation problem.
 
@@ -57,13 +64,19 @@ class Demonstrations:
     Attributes:
         observations: ``(N, *obs_shape)`` float32, what the network sees.
         preferences: ``(N, K)`` float32, the preference of the episode.
-        optimal: ``(N, A)`` bool, the actions that keep an optimal plan open (at least one
-            per state that is not a no-op).
+        regrets: ``(N, A)`` float32, ``V*(s, h) - Q*(s, a) >= 0``: what each action gives
+            away (0 for the actions that keep an optimal plan open, at least one per state
+            that is not a no-op).
     """
 
     observations: np.ndarray
     preferences: np.ndarray
-    optimal: np.ndarray
+    regrets: np.ndarray
+
+    @property
+    def optimal(self) -> np.ndarray:
+        """``(N, A)`` bool: the actions that give nothing away."""
+        return self.regrets <= TIE_TOLERANCE
 
     def __len__(self) -> int:
         return len(self.observations)
@@ -72,7 +85,7 @@ class Demonstrations:
         return Demonstrations(
             np.concatenate([self.observations, other.observations]),
             np.concatenate([self.preferences, other.preferences]),
-            np.concatenate([self.optimal, other.optimal]),
+            np.concatenate([self.regrets, other.regrets]),
         )
 
 
@@ -129,9 +142,16 @@ def action_values(
     return gains + future
 
 
+def action_regrets(values: np.ndarray) -> np.ndarray:
+    """``(N, A)``: how far each action's value ``(N, A)`` is below the best of its row (0, up
+    to rounding, for the optimal ones)."""
+    regrets = values.max(1, keepdims=True) - values
+    return np.where(regrets <= TIE_TOLERANCE, 0.0, regrets)
+
+
 def optimal_actions(values: np.ndarray) -> np.ndarray:
     """``(N, A)`` bool: the actions whose value ``(N, A)`` is the best of their row."""
-    return values >= values.max(1, keepdims=True) - TIE_TOLERANCE
+    return action_regrets(values) == 0.0
 
 
 def demonstrations(network, params, env, env_params, preferences, keys, greedy=False):
@@ -161,27 +181,38 @@ def demonstrations(network, params, env, env_params, preferences, keys, greedy=F
     return Demonstrations(
         observations=obs.reshape(-1, *obs.shape[2:]),
         preferences=prefs,
-        optimal=optimal_actions(values),
+        regrets=action_regrets(values).astype(np.float32),
     )
 
 
-def imitation_loss(network, params, observations, preferences, optimal):
-    """``-log sum_{a optimal} pi(a | s, w)``, the mean over the batch, and the share of states
-    whose most likely action is optimal."""
+REGRET, CROSS_ENTROPY = "regret", "cross_entropy"
+LOSSES = (REGRET, CROSS_ENTROPY)
+
+
+def imitation_loss(network, params, observations, preferences, regrets, loss: str = REGRET):
+    """The batch's mean loss (``LOSSES``: the expected regret ``sum_a pi(a) regret(a)``, or
+    ``-log sum_{a optimal} pi(a)``) and the share of states whose most likely action is
+    optimal."""
     logits, _ = network.apply(params, observations, preferences)
     log_probs = jax.nn.log_softmax(logits)
-    on_optimal = jax.nn.logsumexp(jnp.where(optimal, log_probs, -jnp.inf), axis=-1)
+    optimal = regrets <= TIE_TOLERANCE
+    if loss == REGRET:
+        value = (jnp.exp(log_probs) * regrets).sum(-1).mean()
+    elif loss == CROSS_ENTROPY:
+        value = -jax.nn.logsumexp(jnp.where(optimal, log_probs, -jnp.inf), axis=-1).mean()
+    else:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
     best = jnp.take_along_axis(optimal, logits.argmax(-1)[:, None], axis=-1)[:, 0]
-    return -on_optimal.mean(), best.mean()
+    return value, best.mean()
 
 
-@partial(jax.jit, static_argnames=("network", "optimizer"))
-def _train_step(network, optimizer, params, opt_state, batch):
-    (loss, accuracy), grads = jax.value_and_grad(
-        lambda p: imitation_loss(network, p, *batch), has_aux=True
+@partial(jax.jit, static_argnames=("network", "optimizer", "loss"))
+def _train_step(network, optimizer, loss, params, opt_state, batch):
+    (value, accuracy), grads = jax.value_and_grad(
+        lambda p: imitation_loss(network, p, *batch, loss=loss), has_aux=True
     )(params)
     updates, opt_state = optimizer.update(grads, opt_state, params)
-    return optax.apply_updates(params, updates), opt_state, loss, accuracy
+    return optax.apply_updates(params, updates), opt_state, value, accuracy
 
 
 def clone(
@@ -192,11 +223,15 @@ def clone(
     batch_size: int,
     learning_rate: float,
     key: jax.Array,
+    loss: str = REGRET,
     max_grad_norm: float = 0.5,
 ) -> tuple[dict, dict]:
-    """Train ``params`` on ``data`` for ``epochs`` passes in shuffled minibatches (Adam, the
-    rate decayed linearly to 0 over the passes, gradients clipped as PPO's are); returns the
-    parameters and ``{"loss", "accuracy"}`` of the last pass (its mean over minibatches)."""
+    """Train ``params`` on ``data`` for ``epochs`` passes of ``loss`` (``LOSSES``) in shuffled
+    minibatches (Adam, the rate decayed linearly to 0 over the passes, gradients clipped as
+    PPO's are); returns the parameters and ``{"loss", "accuracy"}`` of the last pass (its
+    mean over minibatches)."""
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
     n = len(data)
     batches = max(1, n // batch_size)
     schedule = optax.linear_schedule(learning_rate, 0.0, epochs * batches)
@@ -204,7 +239,7 @@ def clone(
         optax.clip_by_global_norm(max_grad_norm), optax.adam(schedule, eps=1e-5)
     )
     opt_state = optimizer.init(params)
-    arrays = (data.observations, data.preferences, data.optimal)
+    arrays = (data.observations, data.preferences, data.regrets)
     losses, accuracies = [], []
     for _ in range(epochs):
         key, sub = jax.random.split(key)
@@ -213,10 +248,10 @@ def clone(
         for b in range(batches):
             rows = order[b * batch_size : (b + 1) * batch_size]
             batch = tuple(jnp.asarray(a[rows]) for a in arrays)
-            params, opt_state, loss, accuracy = _train_step(
-                network, optimizer, params, opt_state, batch
+            params, opt_state, value, accuracy = _train_step(
+                network, optimizer, loss, params, opt_state, batch
             )
-            losses.append(loss)
+            losses.append(value)
             accuracies.append(accuracy)
     return params, {
         "loss": float(np.mean(losses)),
@@ -243,6 +278,7 @@ def dagger(
     learning_rate: float = 1e-3,
     seed: int = 0,
     params=None,
+    loss: str = REGRET,
     log=print,
 ) -> tuple[dict, list[dict]]:
     """Clone the exact optimum into the network ``config`` describes, DAgger-style.
@@ -250,7 +286,7 @@ def dagger(
     Each of ``rounds`` rounds plays ``episodes`` episodes with the current network (actions
     sampled) at preferences drawn from ``config.sampling`` (the distribution GPB PPO trains
     on), labels the states with the optimal actions, adds them to all earlier rounds' and
-    trains ``epochs`` passes over the whole set; then scores the network at ``preferences (P,
+    trains ``epochs`` passes of ``loss`` over the whole set; then scores the network at ``preferences (P,
     K)`` as the ablation scores an arm (``score``, sampled and greedy). ``params``: start from
     these (a trained run's) instead of a fresh initialisation.
 
@@ -262,6 +298,8 @@ def dagger(
     env, env_params = loaded.env, loaded.params
     if not isinstance(env, GatheringEnv):
         raise ValueError(f"imitation needs a gathering grid's exact optimum, not {config.env_id}")
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
     network = make_network(config, env)
     key = jax.random.PRNGKey(seed)
     key, init_key = jax.random.split(key)
@@ -280,7 +318,9 @@ def dagger(
             jax.random.split(play_key, episodes),
         )
         data = played if data is None else data + played
-        params, fit = clone(network, params, data, epochs, batch_size, learning_rate, train_key)
+        params, fit = clone(
+            network, params, data, epochs, batch_size, learning_rate, train_key, loss
+        )
         policy = policy_from_params(config, params, env=env, env_params=env_params)
         row = {"round": r + 1, "states": len(data), **fit}
         row["sampled"] = score(policy, preferences, eval_episodes)
@@ -295,8 +335,12 @@ def dagger(
 
 
 __all__ = [
+    "CROSS_ENTROPY",
+    "LOSSES",
+    "REGRET",
     "TIE_TOLERANCE",
     "Demonstrations",
+    "action_regrets",
     "action_values",
     "clone",
     "dagger",
