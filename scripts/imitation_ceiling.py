@@ -10,7 +10,7 @@ DAgger on the exact optimum's actions (``gpbppo.experiments.imitation``): each r
 ``--episodes`` episodes at preferences from the preset's training distribution, labels every
 state with what each action gives away against the exact optimum and trains ``--epochs``
 passes of ``--loss`` over all states labelled so far (the policy's expected regret, or the
-cross-entropy of its mass on the optimal actions). After each round it prints the share of states whose most likely
+cross-entropy of its mass on the optimal actions). After each round (and, with ``--init``, before the first: round 0) it prints the share of states whose most likely
 action is optimal and the paired % of the optimum at each preference, sampled and greedy, on
 the episodes ``gpbppo evaluate --seed 0`` plays (those every ablation arm is scored on).
 
@@ -102,10 +102,10 @@ def main() -> None:
             f"{100 * s['fraction_of_optimum']:.1f} ({100 * g['fraction_of_optimum']:.1f})"
             for s, g in zip(row["sampled"], row["greedy"], strict=True)
         ]
-        print(
-            f"| {row['round']} | {row['states']} | {row['loss']:.4f} "
-            f"| {100 * row['accuracy']:.1f}% | " + " | ".join(cells) + " |"
+        fit = (
+            "- | -" if row["loss"] is None else f"{row['loss']:.4f} | {100 * row['accuracy']:.1f}%"
         )
+        print(f"| {row['round']} | {row['states']} | {fit} | " + " | ".join(cells) + " |")
     print(f"% of the optimum sampled (greedy); {seconds:.0f} s")
     if args.save:
         meta = {"config": config.to_dict(), "env_id": config.env_id, "imitation": vars(args)}

@@ -198,3 +198,12 @@ def test_the_script_prints_a_row_per_round_and_writes_them(tmp_path, capsys, mon
     assert policy.config.trunk_features == 16 and not policy.config.egocentric
     again = score(policy, np.array([[0.7, 0.3]], np.float32), 10)[0]["fraction_of_optimum"]
     assert again == pytest.approx(rounds[-1]["sampled"][0]["fraction_of_optimum"])
+    # --init starts from it: round 0 scores it as it was written
+    out = tmp_path / "again.json"
+    argv = ["imitation_ceiling.py", "--init", str(tmp_path / "net.npz"), "--rounds", "1"]
+    argv += ["--episodes", "8", "--epochs", "1", "--preference", "0.7,0.3"]
+    monkeypatch.setattr(sys, "argv", [*argv, "--eval-episodes", "10", "--out", str(out)])
+    module.main()
+    assert "| 0 | 0 | - | - |" in capsys.readouterr().out
+    first = json.loads(out.read_text())["rounds"][0]
+    assert first["sampled"][0]["fraction_of_optimum"] == pytest.approx(again)

@@ -288,7 +288,8 @@ def dagger(
     on), labels the states with the optimal actions, adds them to all earlier rounds' and
     trains ``epochs`` passes of ``loss`` over the whole set; then scores the network at ``preferences (P,
     K)`` as the ablation scores an arm (``score``, sampled and greedy). ``params``: start from
-    these (a trained run's) instead of a fresh initialisation.
+    these (a trained run's) instead of a fresh initialisation; the rows then begin with round
+    0, the network they start from (``loss`` and ``accuracy`` None).
 
     Returns the parameters and one row per round: ``round``, ``states`` (the set's size),
     ``loss`` and ``accuracy`` (the last pass's; accuracy: the share of states whose most
@@ -303,10 +304,16 @@ def dagger(
     network = make_network(config, env)
     key = jax.random.PRNGKey(seed)
     key, init_key = jax.random.split(key)
+    rows = []
     if params is None:
         params = init_params(network, init_key, env.observation_shape)
+    else:  # round 0: the network it starts from, scored on the same episodes
+        policy = policy_from_params(config, params, env=env, env_params=env_params)
+        rows.append({"round": 0, "states": 0, "loss": None, "accuracy": None})
+        rows[0]["sampled"] = score(policy, preferences, eval_episodes)
+        rows[0]["greedy"] = score(policy, preferences, eval_episodes, greedy=True)
     sample = make_sampler(config.sampling, env.num_objectives)
-    data, rows = None, []
+    data = None
     for r in range(rounds):
         key, pref_key, play_key, train_key = jax.random.split(key, 4)
         played = demonstrations(
