@@ -10,9 +10,10 @@ DAgger on the exact optimum's actions (``gpbppo.experiments.imitation``): each r
 ``--episodes`` episodes at preferences from the preset's training distribution, labels every
 state with what each action gives away against the exact optimum and trains ``--epochs``
 passes of ``--loss`` over all states labelled so far (the policy's expected regret, or the
-cross-entropy of its mass on the optimal actions). After each round (and, with ``--init``, before the first: round 0) it prints the share of states whose most likely
-action is optimal and the paired % of the optimum at each preference, sampled and greedy, on
-the episodes ``gpbppo evaluate --seed 0`` plays (those every ablation arm is scored on).
+cross-entropy of its mass on the optimal actions). After each round (and, with ``--init``,
+before the first: round 0) it prints the share of states whose most likely action is optimal
+and the paired % of the optimum at each preference, sampled and greedy, on the episodes
+``gpbppo evaluate --seed 0`` plays (those every ablation arm is scored on).
 
 Why a script, not a command: a diagnostic of the gathering grids used to choose the ablation's
 arms (docs/results/ablation), as ``scripts/step_regret.py`` is.

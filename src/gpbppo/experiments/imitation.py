@@ -22,13 +22,15 @@ shows what that architecture can reach given perfect credit. Two losses (``LOSSE
   what it gives away.
 - ``"cross_entropy"``: ``-log sum_{a optimal} pi(a | s, w)`` (ties cost nothing whichever
   optimal action it picks); every mistake costs the same, however little it gives away.
- Scored as every arm is, the paired fraction of the optimum on
-``gpbppo evaluate``'s episodes, it is a ceiling for the RL arms of the same network: an arm
-that sits far below it is an optimisation problem, one at it a representation problem.
 
-Cost: labelling a state takes one ``optimal_plans`` call per action over the successors
-(batched by steps to go), about 1.3 s per 1000 successors of a fresh gather-2obj layout on 2
-cores; training is one forward and backward pass per sample and epoch.
+Scored as every arm is, the paired fraction of the optimum on ``gpbppo evaluate``'s episodes,
+it is a ceiling for the RL arms of the same network: an arm that sits far below it is short of
+optimisation, one at it of representation (docs/results/ablation/imitation.md).
+
+Cost: labelling a state takes one ``optimal_plans`` call per action over its successors
+(batched by steps to go): about 1.3 s per 1000 successors of a fresh gather-2obj layout, fewer
+later in an episode, some two minutes per 1000 episodes on 2 cores; training is one forward and
+backward pass per state and epoch.
 """
 
 from __future__ import annotations
@@ -189,19 +191,25 @@ REGRET, CROSS_ENTROPY = "regret", "cross_entropy"
 LOSSES = (REGRET, CROSS_ENTROPY)
 
 
+def check_loss(loss: str) -> str:
+    """``loss`` if it is one of ``LOSSES``, else ``ValueError`` listing them."""
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    return loss
+
+
 def imitation_loss(network, params, observations, preferences, regrets, loss: str = REGRET):
     """The batch's mean loss (``LOSSES``: the expected regret ``sum_a pi(a) regret(a)``, or
     ``-log sum_{a optimal} pi(a)``) and the share of states whose most likely action is
     optimal."""
+    check_loss(loss)
     logits, _ = network.apply(params, observations, preferences)
     log_probs = jax.nn.log_softmax(logits)
     optimal = regrets <= TIE_TOLERANCE
     if loss == REGRET:
         value = (jnp.exp(log_probs) * regrets).sum(-1).mean()
-    elif loss == CROSS_ENTROPY:
-        value = -jax.nn.logsumexp(jnp.where(optimal, log_probs, -jnp.inf), axis=-1).mean()
     else:
-        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+        value = -jax.nn.logsumexp(jnp.where(optimal, log_probs, -jnp.inf), axis=-1).mean()
     best = jnp.take_along_axis(optimal, logits.argmax(-1)[:, None], axis=-1)[:, 0]
     return value, best.mean()
 
@@ -230,8 +238,7 @@ def clone(
     minibatches (Adam, the rate decayed linearly to 0 over the passes, gradients clipped as
     PPO's are); returns the parameters and ``{"loss", "accuracy"}`` of the last pass (its
     mean over minibatches)."""
-    if loss not in LOSSES:
-        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    check_loss(loss)
     n = len(data)
     batches = max(1, n // batch_size)
     schedule = optax.linear_schedule(learning_rate, 0.0, epochs * batches)
@@ -285,11 +292,11 @@ def dagger(
 
     Each of ``rounds`` rounds plays ``episodes`` episodes with the current network (actions
     sampled) at preferences drawn from ``config.sampling`` (the distribution GPB PPO trains
-    on), labels the states with the optimal actions, adds them to all earlier rounds' and
-    trains ``epochs`` passes of ``loss`` over the whole set; then scores the network at ``preferences (P,
-    K)`` as the ablation scores an arm (``score``, sampled and greedy). ``params``: start from
-    these (a trained run's) instead of a fresh initialisation; the rows then begin with round
-    0, the network they start from (``loss`` and ``accuracy`` None).
+    on), labels the states with what each action gives away, adds them to all earlier rounds'
+    and trains ``epochs`` passes of ``loss`` over the whole set; then scores the network at
+    ``preferences (P, K)`` as the ablation scores an arm (``score``, sampled and greedy).
+    ``params``: start from these (a trained run's) instead of a fresh initialisation; the rows
+    then begin with round 0, the network they start from (``loss`` and ``accuracy`` None).
 
     Returns the parameters and one row per round: ``round``, ``states`` (the set's size),
     ``loss`` and ``accuracy`` (the last pass's; accuracy: the share of states whose most
@@ -299,8 +306,7 @@ def dagger(
     env, env_params = loaded.env, loaded.params
     if not isinstance(env, GatheringEnv):
         raise ValueError(f"imitation needs a gathering grid's exact optimum, not {config.env_id}")
-    if loss not in LOSSES:
-        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    check_loss(loss)
     network = make_network(config, env)
     key = jax.random.PRNGKey(seed)
     key, init_key = jax.random.split(key)
@@ -349,6 +355,7 @@ __all__ = [
     "Demonstrations",
     "action_regrets",
     "action_values",
+    "check_loss",
     "clone",
     "dagger",
     "demonstrations",
