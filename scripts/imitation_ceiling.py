@@ -22,7 +22,6 @@ arms (docs/results/ablation), as ``scripts/step_regret.py`` is.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -33,13 +32,10 @@ from gpbppo.cli.fields import parse_overrides
 from gpbppo.experiments.imitation import LOSSES, REGRET, dagger
 from gpbppo.policy import load_policy
 from gpbppo.ppo.config import PPOConfig
-from gpbppo.preferences import format_preference
+from gpbppo.preferences import format_preference, parse_preference
+from gpbppo.results_io import write_json
 
 DEFAULT_PREFERENCES = ([1.0, 0.0], [0.9, 0.1], [0.7, 0.3], [0.5, 0.5], [0.0, 1.0])
-
-
-def parse_preference(text: str) -> list[float]:
-    return [float(x) for x in text.split(",")]
 
 
 def main() -> None:
@@ -93,6 +89,7 @@ def main() -> None:
         loss=args.loss,
     )
     seconds = time.perf_counter() - start
+    recorded = {**vars(args), "preference": preferences.tolist()}  # JSON: lists, not arrays
     labels = [format_preference(w) for w in preferences]
     header = "| round | states | loss | optimal argmax | " + " | ".join(labels) + " |"
     print(f"loss: {args.loss}")
@@ -109,12 +106,11 @@ def main() -> None:
         print(f"| {row['round']} | {row['states']} | {fit} | " + " | ".join(cells) + " |")
     print(f"% of the optimum sampled (greedy); {seconds:.0f} s")
     if args.save:
-        meta = {"config": config.to_dict(), "env_id": config.env_id, "imitation": vars(args)}
+        meta = {"config": config.to_dict(), "env_id": config.env_id, "imitation": recorded}
         save_checkpoint(Path(args.save), {"params": trained}, meta)
         print(f"network: {args.save}")
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump({"args": vars(args), "seconds": seconds, "rounds": rows}, f, indent=1)
+        write_json(Path(args.out), {"args": recorded, "seconds": seconds, "rounds": rows})
         print(f"rows: {args.out}")
 
 

@@ -310,14 +310,18 @@ def dagger(
     network = make_network(config, env)
     key = jax.random.PRNGKey(seed)
     key, init_key = jax.random.split(key)
+
+    def scored(row: dict) -> dict:
+        policy = policy_from_params(config, params, env=env, env_params=env_params)
+        row["sampled"] = score(policy, preferences, eval_episodes)
+        row["greedy"] = score(policy, preferences, eval_episodes, greedy=True)
+        return row
+
     rows = []
     if params is None:
         params = init_params(network, init_key, env.observation_shape)
     else:  # round 0: the network it starts from, scored on the same episodes
-        policy = policy_from_params(config, params, env=env, env_params=env_params)
-        rows.append({"round": 0, "states": 0, "loss": None, "accuracy": None})
-        rows[0]["sampled"] = score(policy, preferences, eval_episodes)
-        rows[0]["greedy"] = score(policy, preferences, eval_episodes, greedy=True)
+        rows.append(scored({"round": 0, "states": 0, "loss": None, "accuracy": None}))
     sample = make_sampler(config.sampling, env.num_objectives)
     data = None
     for r in range(rounds):
@@ -334,10 +338,7 @@ def dagger(
         params, fit = clone(
             network, params, data, epochs, batch_size, learning_rate, train_key, loss
         )
-        policy = policy_from_params(config, params, env=env, env_params=env_params)
-        row = {"round": r + 1, "states": len(data), **fit}
-        row["sampled"] = score(policy, preferences, eval_episodes)
-        row["greedy"] = score(policy, preferences, eval_episodes, greedy=True)
+        row = scored({"round": r + 1, "states": len(data), **fit})
         rows.append(row)
         fractions = " ".join(f"{100 * x['fraction_of_optimum']:.1f}" for x in row["sampled"])
         log(
