@@ -6,11 +6,13 @@
 - ``grid_inputs``: what the grid network sees: the thesis' preference planes, the other ways
   ``w`` enters (``PREFERENCE_INPUTS``), the egocentric view and the no-op action mask;
 - ``layers``: the 3x3 convolution with its own gradient and batching rules, dense layers,
-  FiLM and the heads both networks share.
+  FiLM and the heads both networks share;
+- ``attention``: self-attention over the grid's cells, which the grid network can insert
+  between its convolutions and its dense trunk.
 
-Imports flow ``layers``, ``grid_inputs`` -> ``actor_critic``; the names below are the public
-interface (``from gpbppo.networks import make_network``); each module's docstring gives its
-shapes.
+Imports flow ``layers``, ``grid_inputs`` -> ``attention`` -> ``actor_critic``; the names below
+are the public interface (``from gpbppo.networks import make_network``); each module's
+docstring gives its shapes.
 """
 
 from gpbppo.networks.actor_critic import (
@@ -25,6 +27,7 @@ from gpbppo.networks.actor_critic import (
     make_network,
     update_observation_stats,
 )
+from gpbppo.networks.attention import CellAttention, GridAttention, relative_offsets
 from gpbppo.networks.grid_inputs import (
     PLANES,
     PREFERENCE_INPUTS,
@@ -36,8 +39,10 @@ from gpbppo.networks.grid_inputs import (
     item_values,
     mask_logits,
     no_op_actions,
+    recentre,
     scale_items,
     space_to_depth,
+    uncentre,
 )
 from gpbppo.networks.layers import Conv3x3, conv3x3, dense, heads, modulate
 
@@ -50,7 +55,9 @@ __all__ = [
     "SCALED",
     "WEIGHTED",
     "ActorCritic",
+    "CellAttention",
     "Conv3x3",
+    "GridAttention",
     "MLPActorCritic",
     "action_distribution",
     "augment",
@@ -66,7 +73,10 @@ __all__ = [
     "mask_logits",
     "modulate",
     "no_op_actions",
+    "recentre",
+    "relative_offsets",
     "scale_items",
     "space_to_depth",
+    "uncentre",
     "update_observation_stats",
 ]

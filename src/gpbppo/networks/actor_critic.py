@@ -19,6 +19,7 @@ import numpy as np
 
 from gpbppo.distributions import Categorical, Distribution, GaussianHead
 from gpbppo.mixed_precision import FLOAT32
+from gpbppo.networks.attention import GridAttention
 from gpbppo.networks.grid_inputs import (
     SCALED,
     WEIGHTED,
@@ -72,6 +73,10 @@ class ActorCritic(nn.Module):
         space_to_depth: ``b``: each ``b x b`` patch of the (re-centred) grid folded into the
             channels before the trunk (``grid_inputs.space_to_depth``), so the convolutions
             and the dense trunk see ``b * b`` times fewer cells; 1 (the thesis): none.
+        attention_layers: self-attention blocks over the cells (``attention.GridAttention``,
+            the submodule ``attention``) between the last convolution and the dense trunk;
+            each starts as the identity. 0 (the thesis): none.
+        attention_heads: heads of each block; must divide ``conv_features[-1]``.
     """
 
     num_actions: int
@@ -88,6 +93,8 @@ class ActorCritic(nn.Module):
     mask_no_ops: bool = False
     free_channel: int | None = None
     space_to_depth: int = 1
+    attention_layers: int = 0
+    attention_heads: int = 4
 
     @nn.compact
     def __call__(self, obs: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -95,7 +102,10 @@ class ActorCritic(nn.Module):
         no_op = None
         if self.mask_no_ops:  # from the grid as it is, before any re-centring
             no_op = no_op_actions(obs, self.free_channel, self.agent_channel, self.item_channels)
+        agent = None  # the agent's plane (B, H, W) where attention reads the grid's own cells
         if self.egocentric:  # before the constant planes, which stay constant everywhere
+            if self.attention_layers and self.space_to_depth == 1:
+                agent = obs[..., self.agent_channel].reshape(-1, *obs.shape[-3:-1])
             obs = egocentric_view(obs, self.agent_channel)
         preference_input = check_preference_input(self.preference_input)
         values_plane = None
@@ -115,6 +125,11 @@ class ActorCritic(nn.Module):
             # output, too few for bf16 to pay for the casts (measured no faster)
             x = Conv3x3(features, precision=FLOAT32 if i == 0 else self.precision)(x)
             x = nn.relu(modulate(x, w, f"film_conv_{i}") if film else x)
+        if self.attention_layers:
+            attention = GridAttention(
+                self.attention_layers, self.attention_heads, self.precision, name="attention"
+            )
+            x = attention(x, agent)
         x = x.reshape(x.shape[0], -1)
         ortho = nn.initializers.orthogonal
         x = dense(self.trunk_features, ortho(np.sqrt(2)), self.precision)(x)
@@ -318,6 +333,11 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
             "film modulates the grid network's convolutions; this environment observes "
             f"vectors {tuple(env.observation_shape)}"
         )
+    if config.attention_layers and len(env.observation_shape) == 1:
+        raise ValueError(
+            f"attention_layers={config.attention_layers} attends over a grid's cells; this "
+            f"environment observes vectors {tuple(env.observation_shape)}"
+        )
     if config.space_to_depth > 1 and len(env.observation_shape) == 1:
         raise ValueError(
             f"space_to_depth={config.space_to_depth} needs a grid observation; this "
@@ -355,4 +375,6 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
         mask_no_ops=config.mask_no_ops,
         free_channel=getattr(env, "free_channel", None),
         space_to_depth=config.space_to_depth,
+        attention_layers=config.attention_layers,
+        attention_heads=config.attention_heads,
     )

@@ -87,14 +87,17 @@ def egocentric_view(obs: jax.Array, agent_channel: int | None) -> jax.Array:
     Why: seen as it is, the grid makes the policy learn "an item up and to the left" once per
     agent position (the dense layer after the convolutions ties each feature to a cell); seen
     from the agent it is one pattern, wherever the agent stands. Every cell stays in view.
-
-    The shift is two contractions with one-hot shift matrices, no gather: ``rows[b, i, h]``
-    is 1 where row ``h`` of the grid lands on row ``i`` of the view for example ``b``.
     """
     if agent_channel is None:
         raise ValueError("egocentric needs the observation's agent plane (a gathering grid)")
-    height, width = obs.shape[-3], obs.shape[-2]
-    agent = obs[..., agent_channel]  # (..., H, W) one-hot
+    return recentre(obs, obs[..., agent_channel])
+
+
+def _agent_shifts(agent: jax.Array, dtype) -> tuple[jax.Array, jax.Array]:
+    """The one-hot shift matrices of ``recentre``: ``rows (..., 2H - 1, H)``, ``cols (..., 2W
+    - 1, W)``; ``rows[b, i, h]`` is 1 where row ``h`` of the grid lands on row ``i`` of the
+    view for example ``b`` (the agent's one-hot plane ``agent (..., H, W)``)."""
+    height, width = agent.shape[-2:]
 
     def shifts(n: int) -> np.ndarray:
         """``(n, 2n - 1, n)``: ``[p, i, h] = 1`` iff grid index ``h`` is view index ``i`` when
@@ -102,9 +105,26 @@ def egocentric_view(obs: jax.Array, agent_channel: int | None) -> jax.Array:
         p, i, h = np.ogrid[:n, : 2 * n - 1, :n]
         return (h == i + p - (n - 1)).astype(np.float32)
 
-    rows = jnp.einsum("...p,pih->...ih", agent.sum(-1), shifts(height).astype(obs.dtype))
-    cols = jnp.einsum("...q,qjw->...jw", agent.sum(-2), shifts(width).astype(obs.dtype))
-    return jnp.einsum("...ih,...hwc,...jw->...ijc", rows, obs, cols)
+    rows = jnp.einsum("...p,pih->...ih", agent.sum(-1).astype(dtype), shifts(height).astype(dtype))
+    cols = jnp.einsum("...q,qjw->...jw", agent.sum(-2).astype(dtype), shifts(width).astype(dtype))
+    return rows, cols
+
+
+def recentre(x: jax.Array, agent: jax.Array) -> jax.Array:
+    """Any planes over the grid ``x (..., H, W, C)`` re-centred on the agent (``agent (..., H,
+    W)``, its one-hot plane): ``(..., 2H - 1, 2W - 1, C)``, 0 beyond the border
+    (``egocentric_view`` of an observation).
+
+    The shift is two contractions with one-hot shift matrices, no gather."""
+    rows, cols = _agent_shifts(agent, x.dtype)
+    return jnp.einsum("...ih,...hwc,...jw->...ijc", rows, x, cols)
+
+
+def uncentre(view: jax.Array, agent: jax.Array) -> jax.Array:
+    """The inverse of ``recentre``: the grid's own cells ``(..., H, W, C)`` read back out of a
+    re-centred ``view (..., 2H - 1, 2W - 1, C)`` (the cells beyond the border dropped)."""
+    rows, cols = _agent_shifts(agent, view.dtype)
+    return jnp.einsum("...ih,...ijc,...jw->...hwc", rows, view, cols)
 
 
 def space_to_depth(x: jax.Array, block: int) -> jax.Array:

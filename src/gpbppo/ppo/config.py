@@ -25,6 +25,7 @@ POSITIVE_INTS = (
     "trunk_features",
     "head_features",
     "space_to_depth",
+    "attention_heads",
 )
 
 
@@ -120,6 +121,12 @@ class PPOConfig:
     rearrangement that divides the cells the trunk convolves by b * b. 1: the thesis' trunk."""
     conv_features: tuple[int, ...] = (32, 32)
     """Channels of each 3x3 conv layer of the grid trunk (gathering environments)."""
+    attention_layers: int = 0
+    """Grid observations: self-attention blocks over the cells between the last conv layer and
+    the dense trunk (``networks.CellAttention``: every cell attends to every other, with a
+    learned bias per relative offset; each block starts as the identity). 0: the thesis'."""
+    attention_heads: int = 4
+    """Heads of each attention block; must divide the last conv layer's channels."""
     trunk_features: int = 128
     """Width of the dense layer after the conv trunk."""
     head_features: int = 128
@@ -236,6 +243,14 @@ class PPOConfig:
         ):
             raise ValueError(
                 f"config.conv_features must be positive integers, got {self.conv_features!r}"
+            )
+        attention = self.attention_layers
+        if not isinstance(attention, int) or isinstance(attention, bool) or attention < 0:
+            raise ValueError(f"config.attention_layers must be an integer >= 0, got {attention!r}")
+        if attention and self.conv_features[-1] % self.attention_heads:
+            raise ValueError(
+                f"config.attention_heads={self.attention_heads} must divide the last conv "
+                f"layer's channels, conv_features[-1] = {self.conv_features[-1]}"
             )
         check_precision(self.precision, name="config.precision")
         relabel = self.relabel_preferences
