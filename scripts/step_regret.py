@@ -24,10 +24,7 @@ import numpy as np
 
 from gpbppo.evaluation.regret import regrets_of_policy
 from gpbppo.policy import load_policy
-
-
-def parse_preference(text: str) -> list[float]:
-    return [float(x) for x in text.split(",")]
+from gpbppo.preferences import format_preference, parse_preference
 
 
 def main() -> None:
@@ -38,7 +35,7 @@ def main() -> None:
     parser.add_argument("--greedy", action="store_true", help="most likely actions")
     parser.add_argument("--figure", help="the mean regret by step, one line per preference")
     args = parser.parse_args()
-    preferences = args.preference or [[1.0, 0.0], [0.7, 0.3], [0.5, 0.5]]
+    preferences = args.preference or [parse_preference(w) for w in ("1,0", "0.7,0.3", "0.5,0.5")]
     header = (
         "| model | preference | % optimum | optimal episodes | steps giving away / episode "
         "| regret per such step | share of the gap by quarter of the episode |"
@@ -56,11 +53,11 @@ def main() -> None:
             shares = " / ".join(f"{100 * x:.0f}" for x in s["gap_share_by_span"])
             spans = "-".join(str(n) for n in s["span_steps"])
             print(
-                f"| {path} | {w} | {100 * s['fraction_of_optimum']:.1f} "
+                f"| {path} | {format_preference(w)} | {100 * s['fraction_of_optimum']:.1f} "
                 f"| {100 * s['optimal_episodes']:.1f}% | {s['lossy_steps']:.2f} "
                 f"| {s['regret_per_lossy_step']:.3f} | {shares}% (steps {spans}) |"
             )
-            curves[(path, tuple(w))] = found.by_step()
+            curves[(path, format_preference(w))] = found.by_step()
     if args.figure:
         import matplotlib
 
@@ -69,7 +66,7 @@ def main() -> None:
 
         fig, ax = plt.subplots(figsize=(6, 3.5))
         for (path, w), curve in curves.items():
-            label = f"{list(w)}" if len(args.models) == 1 else f"{path} {list(w)}"
+            label = w if len(args.models) == 1 else f"{path} {w}"
             ax.plot(np.arange(1, len(curve) + 1), curve, marker="o", ms=3, label=label)
         ax.set_xlabel("step of the episode")
         ax.set_ylabel("mean regret (return given away)")
