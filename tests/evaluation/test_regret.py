@@ -114,5 +114,5 @@ def test_the_script_prints_a_row_per_model_and_preference(tmp_path, capsys, monk
     monkeypatch.setattr(sys, "argv", [*argv, "--figure", str(figure)])
     module.main()
     rows = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith(f"| {path}")]
-    assert len(rows) == 1 and "[1.0, 0.0]" in rows[0]
+    assert len(rows) == 1 and rows[0].startswith(f"| {path} | [1,0] |")
     assert figure.stat().st_size > 0
