@@ -10,8 +10,8 @@ Usage: python benchmarks/preset_throughput.py [--env gather-2obj gather-3obj] [-
 Why: the egocentric view convolves a (2H - 1, 2W - 1) grid, so ``aligned`` trains several times
 slower than the thesis' network; folding the view's cells into channels is lossless and
 divides the cells the trunk sees by four; attention costs the square of the cells it relates
-(the grid's own, 64 on gather-2obj and 100 on gather-3obj). Each figure is the best of ``--repeats`` timed calls
-of ``--updates`` updates, compilation excluded.
+(the grid's own, 64 on gather-2obj and 100 on gather-3obj). Each figure is the best of
+``--repeats`` timed calls of ``--updates`` updates, compilation excluded.
 """
 
 from __future__ import annotations

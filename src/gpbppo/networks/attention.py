@@ -7,9 +7,11 @@ egocentric view ``x (B, 2H - 1, 2W - 1, F)`` with the agent's plane ``(B, H, W)`
 
 Why: on the gathering grids the choice between two routes depends on items far apart (which
 cluster of valuable items is worth the walk, and what lies on the way), while a 3x3 convolution
-relates only neighbours. Neither wider nor deeper convolutions lifted the imitation ceiling
-(docs/results/ablation/imitation.md); attention relates any two cells directly, by what they
-hold and (through a learned bias per head and offset) by how far apart they are.
+relates only neighbours. Attention relates any two cells directly, by what they hold and
+(through a learned bias per head and offset) by how far apart they are. Measured: two blocks on
+the preset ``aligned`` fit the imitation's training states better but stop at the same ceiling
+as the convolutions alone (docs/results/ablation/imitation.md), at 0.36x the training speed
+(benchmarks/preset_throughput.py), so no preset takes them.
 """
 
 from __future__ import annotations
