@@ -12,7 +12,8 @@ state with what each action gives away against the exact optimum and trains ``--
 passes of ``--loss`` over all states labelled so far (the policy's expected regret, or the
 cross-entropy of its mass on the optimal actions). After each round (and, with ``--init``,
 before the first: round 0) it prints the share of states whose most likely action is optimal
-and the paired % of the optimum at each preference, sampled and greedy, on the episodes
+(of all labelled so far, and of the round's new states before it trains on them) and the
+paired % of the optimum at each preference, sampled and greedy, on the episodes
 ``gpbppo evaluate --seed 0`` plays (those every ablation arm is scored on).
 
 Why a script, not a command: a diagnostic of the gathering grids used to choose the ablation's
@@ -91,7 +92,9 @@ def main() -> None:
     seconds = time.perf_counter() - start
     recorded = {**vars(args), "preference": preferences.tolist()}  # JSON: lists, not arrays
     labels = [format_preference(w) for w in preferences]
-    header = "| round | states | loss | optimal argmax | " + " | ".join(labels) + " |"
+    header = (
+        "| round | states | loss | optimal argmax | on new states | " + " | ".join(labels) + " |"
+    )
     print(f"loss: {args.loss}")
     print(header)
     print("|" + "---|" * (header.count("|") - 1))
@@ -101,7 +104,10 @@ def main() -> None:
             for s, g in zip(row["sampled"], row["greedy"], strict=True)
         ]
         fit = (
-            "- | -" if row["loss"] is None else f"{row['loss']:.4f} | {100 * row['accuracy']:.1f}%"
+            "- | - | -"
+            if row["loss"] is None
+            else f"{row['loss']:.4f} | {100 * row['accuracy']:.1f}% | "
+            f"{100 * row['unseen_accuracy']:.1f}%"
         )
         print(f"| {row['round']} | {row['states']} | {fit} | " + " | ".join(cells) + " |")
     print(f"% of the optimum sampled (greedy); {seconds:.0f} s")

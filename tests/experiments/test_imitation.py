@@ -26,6 +26,7 @@ from gpbppo.experiments.imitation import (
     dagger,
     demonstrations,
     imitation_loss,
+    measure,
     optimal_actions,
     score,
     successors,
@@ -163,6 +164,10 @@ def test_cloning_fits_the_labels_of_the_states_it_was_given():
         assert float(after[0]) < (0.5 if loss == CROSS_ENTROPY else 0.7) * float(before[0]), loss
         assert float(after[1]) > float(before[1]) + 0.15, loss
         assert fit["accuracy"] == pytest.approx(float(after[1]), abs=0.1)
+        # measured without training: the whole set's figures, in batches of any size
+        measured = measure(network, trained, data, loss, batch_size=150)
+        assert measured["accuracy"] == pytest.approx(float(after[1]), abs=1e-6)
+        assert measured["loss"] == pytest.approx(float(after[0]), rel=1e-5)
 
 
 def test_imitation_refuses_an_environment_without_an_exact_optimum():
@@ -190,6 +195,7 @@ def test_the_script_prints_a_row_per_round_and_writes_them(tmp_path, capsys, mon
     assert sum(ln.startswith("| 1 |") or ln.startswith("| 2 |") for ln in printed.splitlines()) == 2
     rounds = json.loads(out.read_text())["rounds"]
     assert [r["states"] for r in rounds] == [200, 400]
+    assert all(0.0 <= r["unseen_accuracy"] <= 1.0 for r in rounds)
     for r in rounds:
         for kind in ("sampled", "greedy"):
             assert 0.0 < r[kind][0]["fraction_of_optimum"] <= 1.0

@@ -223,6 +223,26 @@ def _train_step(network, optimizer, loss, params, opt_state, batch):
     return optax.apply_updates(params, updates), opt_state, value, accuracy
 
 
+@partial(jax.jit, static_argnames=("network", "loss"))
+def _batch_loss(network, loss, params, batch):
+    return imitation_loss(network, params, *batch, loss=loss)
+
+
+def measure(network, params, data: Demonstrations, loss: str = REGRET, batch_size: int = 2048):
+    """``{"loss", "accuracy"}`` of ``params`` on ``data``, which it does not train on: the
+    means over every state of ``imitation_loss``'s two figures (in batches of
+    ``batch_size``)."""
+    check_loss(loss)
+    arrays = (data.observations, data.preferences, data.regrets)
+    total_loss = total_accuracy = 0.0
+    for start in range(0, len(data), batch_size):
+        batch = tuple(jnp.asarray(a[start : start + batch_size]) for a in arrays)
+        value, accuracy = _batch_loss(network, loss, params, batch)
+        total_loss += float(value) * len(batch[0])
+        total_accuracy += float(accuracy) * len(batch[0])
+    return {"loss": total_loss / len(data), "accuracy": total_accuracy / len(data)}
+
+
 def clone(
     network,
     params,
@@ -300,7 +320,10 @@ def dagger(
 
     Returns the parameters and one row per round: ``round``, ``states`` (the set's size),
     ``loss`` and ``accuracy`` (the last pass's; accuracy: the share of states whose most
-    likely action is optimal), ``sampled`` and ``greedy`` (``score``'s rows).
+    likely action is optimal), ``unseen_accuracy`` (that share on the round's new states
+    before it trains on them: states of layouts the network has not seen, from its own play,
+    so the gap to ``accuracy`` is what it fails to generalise), ``sampled`` and ``greedy``
+    (``score``'s rows).
     """
     loaded = load_env(config.env_id, config.rollout, config.observe_time)
     env, env_params = loaded.env, loaded.params
@@ -321,7 +344,11 @@ def dagger(
     if params is None:
         params = init_params(network, init_key, env.observation_shape)
     else:  # round 0: the network it starts from, scored on the same episodes
-        rows.append(scored({"round": 0, "states": 0, "loss": None, "accuracy": None}))
+        rows.append(
+            scored(
+                {"round": 0, "states": 0, "loss": None, "accuracy": None, "unseen_accuracy": None}
+            )
+        )
     sample = make_sampler(config.sampling, env.num_objectives)
     data = None
     for r in range(rounds):
@@ -334,16 +361,18 @@ def dagger(
             sample(pref_key, (episodes,)),
             jax.random.split(play_key, episodes),
         )
+        unseen = measure(network, params, played, loss)["accuracy"]
         data = played if data is None else data + played
         params, fit = clone(
             network, params, data, epochs, batch_size, learning_rate, train_key, loss
         )
-        row = scored({"round": r + 1, "states": len(data), **fit})
+        row = scored({"round": r + 1, "states": len(data), **fit, "unseen_accuracy": unseen})
         rows.append(row)
         fractions = " ".join(f"{100 * x['fraction_of_optimum']:.1f}" for x in row["sampled"])
         log(
-            f"round {r + 1}: {len(data)} states, loss {fit['loss']:.4f}, "
-            f"optimal argmax {100 * fit['accuracy']:.1f}%, % of optimum {fractions}"
+            f"round {r + 1}: {len(data)} states, loss {fit['loss']:.4f}, optimal argmax "
+            f"{100 * fit['accuracy']:.1f}% ({100 * unseen:.1f}% of the new states before), "
+            f"% of optimum {fractions}"
         )
     return params, rows
 
@@ -361,6 +390,7 @@ __all__ = [
     "dagger",
     "demonstrations",
     "imitation_loss",
+    "measure",
     "optimal_actions",
     "record_state",
     "score",
