@@ -27,6 +27,8 @@ POSITIVE_INTS = (
     "space_to_depth",
     "attention_heads",
 )
+# the integer fields that may be 0 (off)
+NONNEGATIVE_INTS = ("attention_layers", "relabel_preferences")
 
 
 @dataclass(frozen=True)
@@ -244,19 +246,17 @@ class PPOConfig:
             raise ValueError(
                 f"config.conv_features must be positive integers, got {self.conv_features!r}"
             )
-        attention = self.attention_layers
-        if not isinstance(attention, int) or isinstance(attention, bool) or attention < 0:
-            raise ValueError(f"config.attention_layers must be an integer >= 0, got {attention!r}")
-        if attention and self.conv_features[-1] % self.attention_heads:
+        for name in NONNEGATIVE_INTS:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"config.{name} must be an integer >= 0, got {value!r}")
+        if self.attention_layers and self.conv_features[-1] % self.attention_heads:
             raise ValueError(
                 f"config.attention_heads={self.attention_heads} must divide the last conv "
                 f"layer's channels, conv_features[-1] = {self.conv_features[-1]}"
             )
         check_precision(self.precision, name="config.precision")
-        relabel = self.relabel_preferences
-        if not isinstance(relabel, int) or isinstance(relabel, bool) or relabel < 0:
-            raise ValueError(f"config.relabel_preferences must be an integer >= 0, got {relabel!r}")
-        if relabel and self.preference is not None:
+        if self.relabel_preferences and self.preference is not None:
             raise ValueError(
                 "config.relabel_preferences > 0 learns from other preferences: it needs GPB "
                 "PPO (config.preference None), not a fixed preference"
