@@ -281,6 +281,7 @@ def test_masked_network_never_samples_a_no_op_and_needs_a_gathering_grid():
         ("mask_no_ops", True),
         ("space_to_depth", 2),
         ("attention_layers", 1),
+        ("symmetry", "flips"),
     ],
 )
 def test_each_input_trains_and_reloads(field, tmp_path):

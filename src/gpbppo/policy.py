@@ -163,7 +163,9 @@ def policy_from_params(
     if env is None:
         loaded = load_env(config.env_id, config.rollout, config.observe_time)
         env, env_params = loaded.env, loaded.params
-    return Policy(make_network(config, env), params, config, env, env_params, meta or {})
+    return Policy(
+        make_network(config, env, env_params), params, config, env, env_params, meta or {}
+    )
 
 
 def _matches(value, hint) -> bool:
@@ -236,7 +238,7 @@ def load_policy(path: str | Path) -> Policy:
     def build(file: Path, meta: dict, arrays) -> Policy:
         config = config_from_header(file, meta)
         loaded = load_env(config.env_id, config.rollout, config.observe_time)
-        network = make_network(config, loaded.env)
+        network = make_network(config, loaded.env, loaded.params)
         template = abstract_params(network, loaded.env.observation_shape, file)
         params = unflatten_named(template, arrays, "state/params")
         require_finite(params, file, "state/params")

@@ -330,7 +330,7 @@ def dagger(
     if not isinstance(env, GatheringEnv):
         raise ValueError(f"imitation needs a gathering grid's exact optimum, not {config.env_id}")
     check_loss(loss)
-    network = make_network(config, env)
+    network = make_network(config, env, env_params)
     key = jax.random.PRNGKey(seed)
     key, init_key = jax.random.split(key)
 

@@ -8,9 +8,11 @@
 - ``layers``: the 3x3 convolution with its own gradient and batching rules, dense layers,
   FiLM and the heads both networks share;
 - ``attention``: self-attention over the grid's cells, which the grid network can insert
-  between its convolutions and its dense trunk.
+  between its convolutions and its dense trunk;
+- ``symmetry``: the grid's symmetries and how they move actions, over which the grid network
+  can average its outputs (equivariant by construction).
 
-Imports flow ``layers``, ``grid_inputs`` -> ``attention`` -> ``actor_critic``; the names below
+Imports flow ``layers``, ``grid_inputs``, ``symmetry`` -> ``attention`` -> ``actor_critic``; the names below
 are the public interface (``from gpbppo.networks import make_network``); each module's
 docstring gives its shapes.
 """
@@ -45,6 +47,13 @@ from gpbppo.networks.grid_inputs import (
     uncentre,
 )
 from gpbppo.networks.layers import Conv3x3, conv3x3, dense, heads, modulate
+from gpbppo.networks.symmetry import (
+    SYMMETRIES,
+    GridMap,
+    action_permutation,
+    check_symmetry,
+    invariant_layout,
+)
 
 __all__ = [
     "HEAD_ROLES",
@@ -53,20 +62,25 @@ __all__ = [
     "PLANES",
     "PREFERENCE_INPUTS",
     "SCALED",
+    "SYMMETRIES",
     "WEIGHTED",
     "ActorCritic",
     "CellAttention",
     "Conv3x3",
     "GridAttention",
+    "GridMap",
     "MLPActorCritic",
     "action_distribution",
+    "action_permutation",
     "augment",
     "check_preference_input",
+    "check_symmetry",
     "conv3x3",
     "dense",
     "egocentric_view",
     "heads",
     "init_params",
+    "invariant_layout",
     "item_values",
     "layer_names",
     "make_network",

@@ -33,6 +33,13 @@ from gpbppo.networks.grid_inputs import (
     space_to_depth,
 )
 from gpbppo.networks.layers import Conv3x3, dense, heads, modulate
+from gpbppo.networks.symmetry import (
+    NONE,
+    action_permutation,
+    average_outputs,
+    group,
+    invariant_layout,
+)
 
 if TYPE_CHECKING:  # annotations only: the config's package imports this module
     from gpbppo.ppo.config import PPOConfig
@@ -77,6 +84,12 @@ class ActorCritic(nn.Module):
             the submodule ``attention``) between the last convolution and the dense trunk;
             each starts as the identity. 0 (the thesis): none.
         attention_heads: heads of each block; must divide ``conv_features[-1]``.
+        symmetry: average the outputs over the grid's symmetries (``symmetry.SYMMETRIES``:
+            "none", the thesis; "flips"; "dihedral"), which makes the network equivariant with
+            the same parameters: the copies of the grid ride in the batch, ``|G|`` times the
+            compute. Needs ``action_directions``.
+        action_directions: ``(drow, dcol)`` of each action, ``(0, 0)`` for one without a
+            direction (``GatheringEnv.action_directions``): how the symmetries move actions.
     """
 
     num_actions: int
@@ -95,13 +108,19 @@ class ActorCritic(nn.Module):
     space_to_depth: int = 1
     attention_layers: int = 0
     attention_heads: int = 4
+    symmetry: str = NONE
+    action_directions: tuple[tuple[int, int], ...] | None = None
 
     @nn.compact
     def __call__(self, obs: jax.Array, preference: jax.Array) -> tuple[jax.Array, jax.Array]:
-        batch_shape = obs.shape[:-3]
         no_op = None
         if self.mask_no_ops:  # from the grid as it is, before any re-centring
             no_op = no_op_actions(obs, self.free_channel, self.agent_channel, self.item_channels)
+        elements = group(self.symmetry, *obs.shape[-3:-1])
+        if len(elements) > 1:  # one pass over the G mapped grids (G, ..., H, W, C)
+            obs = jnp.stack([g.grid(obs) for g in elements])
+            preference = jnp.broadcast_to(preference, (len(elements), *preference.shape))
+        batch_shape = obs.shape[:-3]
         agent = None  # the agent's plane (B, H, W) where attention reads the grid's own cells
         if self.egocentric:  # before the constant planes, which stay constant everywhere
             if self.attention_layers and self.space_to_depth == 1:
@@ -138,12 +157,17 @@ class ActorCritic(nn.Module):
             x, w, self.num_actions, self.num_objectives, self.head_features, self.precision
         )
         logits = logits.reshape(*batch_shape, self.num_actions)
-        if no_op is not None:
+        values = values.reshape(*batch_shape, self.num_objectives)
+        if len(elements) > 1:
+            if self.action_directions is None:
+                raise ValueError(f"symmetry {self.symmetry!r} needs the actions' directions")
+            permutations = np.stack(
+                [action_permutation(g, self.action_directions) for g in elements]
+            )
+            logits, values = average_outputs(logits, values, permutations)
+        if no_op is not None:  # the mask is equivariant: apply it once, after the average
             logits = mask_logits(logits, no_op)
-        return (
-            logits,
-            values.reshape(*batch_shape, self.num_objectives),
-        )
+        return logits, values
 
 
 class MLPActorCritic(nn.Module):
@@ -300,7 +324,7 @@ def _init(network: nn.Module, key: jax.Array, obs: jax.Array, preference: jax.Ar
     return network.init(key, obs, preference)
 
 
-def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
+def make_network(config: PPOConfig, env, env_params=None) -> ActorCritic | MLPActorCritic:
     """The network ``config`` describes for ``env``: the CNN actor-critic for grid
     observations ``(H, W, C)``, the MLP one for vector observations ``(D,)`` (whose bounds
     ``env.observation_low/high`` scale the input). ``env`` is a JAX environment or a
@@ -309,7 +333,8 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
     An environment with a non-empty ``action_shape`` ``(A,)`` has continuous actions (then
     ``num_actions`` is ``A``): the MLP gets a Gaussian head from the config's
     ``squash_actions``, ``log_std_init`` and ``state_dependent_std``. Continuous actions and
-    ``normalize_observations`` are for vector observations only."""
+    ``normalize_observations`` are for vector observations only. ``env_params``, where given,
+    lets it refuse a ``symmetry`` the layout's walls do not have."""
     continuous = bool(tuple(getattr(env, "action_shape", ())))
     gaussian = None
     if continuous:
@@ -343,6 +368,21 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
             f"space_to_depth={config.space_to_depth} needs a grid observation; this "
             f"environment observes vectors {tuple(env.observation_shape)}"
         )
+    directions = getattr(env, "action_directions", None)
+    if config.symmetry != NONE:
+        if len(env.observation_shape) == 1 or directions is None:
+            raise ValueError(
+                f"symmetry={config.symmetry!r} maps a grid and its actions' directions (the "
+                f"gathering grids); this environment observes {tuple(env.observation_shape)}"
+                + ("" if len(env.observation_shape) == 1 else " without action directions")
+            )
+        group(config.symmetry, *env.observation_shape[:2])  # 'dihedral' needs a square grid
+        walls = getattr(env_params, "walls", None)
+        if walls is not None and not invariant_layout(walls, config.symmetry):
+            raise ValueError(
+                f"symmetry={config.symmetry!r}: this layout's walls are not mapped onto "
+                "themselves by every element, so its dynamics are not symmetric"
+            )
     if len(env.observation_shape) == 1:
         return MLPActorCritic(
             num_actions=env.num_actions,
@@ -377,4 +417,6 @@ def make_network(config: PPOConfig, env) -> ActorCritic | MLPActorCritic:
         space_to_depth=config.space_to_depth,
         attention_layers=config.attention_layers,
         attention_heads=config.attention_heads,
+        symmetry=config.symmetry,
+        action_directions=directions,
     )

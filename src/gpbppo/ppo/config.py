@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from gpbppo.envs.registry import ROLLOUTS, portable_env_id, resolve_env_id
 from gpbppo.mixed_precision import PRECISIONS, check_precision
-from gpbppo.networks import check_preference_input
+from gpbppo.networks import check_preference_input, check_symmetry
 from gpbppo.preferences import validate_preference, validate_sampling
 
 VALUE_LOSSES = ("vector", "scalar")
@@ -129,6 +129,13 @@ class PPOConfig:
     learned bias per relative offset; each block starts as the identity). 0: the thesis'."""
     attention_heads: int = 4
     """Heads of each attention block; must divide the last conv layer's channels."""
+    symmetry: str = "none"
+    """Gathering grids: average the network's outputs over the grid's symmetries
+    (``networks.symmetry``): "flips" (the two mirrorings and the half turn) or "dihedral" (also
+    the quarter turns and the transposes; square grids). The network is then equivariant, as
+    the optimal policy is on a layout its symmetries map onto itself, with the same parameters
+    (so a run trained without it can be averaged afterwards) and |G| times the forward compute.
+    "none": the thesis' network."""
     trunk_features: int = 128
     """Width of the dense layer after the conv trunk."""
     head_features: int = 128
@@ -255,6 +262,7 @@ class PPOConfig:
                 f"config.attention_heads={self.attention_heads} must divide the last conv "
                 f"layer's channels, conv_features[-1] = {self.conv_features[-1]}"
             )
+        check_symmetry(self.symmetry, "config.symmetry")
         check_precision(self.precision, name="config.precision")
         if self.relabel_preferences and self.preference is not None:
             raise ValueError(

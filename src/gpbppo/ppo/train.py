@@ -131,7 +131,9 @@ class PPO:
                 f"{cls.__name__} steps it: build its trainer with gpbppo.ppo.make_trainer"
             )
         loaded = load_env(config.env_id, config.rollout, config.observe_time)
-        return cls(config, loaded.env, loaded.params, make_network(config, loaded.env))
+        return cls(
+            config, loaded.env, loaded.params, make_network(config, loaded.env, loaded.params)
+        )
 
     def close(self) -> None:
         """Release the environments: nothing to do for JAX ones (``HostPPO`` closes its own)."""

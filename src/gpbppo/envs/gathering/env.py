@@ -87,6 +87,13 @@ class GatheringEnv(AutoReset):
         return (self.height, self.width, 2 + self.num_objectives + self.observes_time)
 
     @property
+    def action_directions(self) -> tuple[tuple[int, int], ...]:
+        """``(drow, dcol)`` of each action: a move and a collect towards the same side share
+        one (how the grid's symmetries map actions, ``networks.symmetry``)."""
+        steps = tuple((int(r), int(c)) for r, c in DIRECTIONS.tolist())
+        return steps + steps
+
+    @property
     def free_channel(self) -> int:
         """The observation's free plane (1 where there is no wall)."""
         return 0
