@@ -7,6 +7,7 @@ them on the MO-Gymnasium environment it was trained on.
 
 from __future__ import annotations
 
+import dataclasses
 import types
 import typing
 from dataclasses import dataclass
@@ -68,6 +69,18 @@ class Policy:
     def env_kind(self) -> EnvKind:
         """What the environment is (stepped in JAX or on the host, a gathering grid or not)."""
         return env_kind(self.config.env_id, self.config.rollout)
+
+    def with_symmetry(self, symmetry: str | None) -> Policy:
+        """This policy's parameters in the network averaged over ``symmetry`` (``PPOConfig.
+        symmetry``: "none", "flips", "dihedral"), e.g. a run trained without it, evaluated
+        with it: test-time averaging over the grid's symmetries, ``|G|`` times the forward
+        compute. ``None`` or the run's own symmetry: this policy."""
+        if symmetry is None or symmetry == self.config.symmetry:
+            return self
+        config = dataclasses.replace(self.config, symmetry=symmetry).validate()
+        network = make_network(config, self.env, self.env_params)
+        meta = {**self.meta, "trained_symmetry": self.config.symmetry}
+        return Policy(network, self.params, config, self.env, self.env_params, meta)
 
     def check_preference(self, preference) -> jax.Array:
         """Validate one ``(K,)`` or a batch ``(..., K)`` of preferences for this policy."""

@@ -125,6 +125,20 @@ def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
         assert alone["optimum_items_mean"] == pytest.approx(row["optimum_items_mean"])
 
 
+def test_evaluate_averages_a_run_over_the_grids_symmetries(trained, capsys):
+    """``--symmetry dihedral``: the run's parameters in the network averaged over the square's
+    eight symmetries, played on the same layouts; a vector environment's run is refused."""
+    prefs = ["--preference", "0.7,0.3", "--preference", "1,0", "--episodes", "20", "--json"]
+    assert main(["evaluate", str(trained), *prefs]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert main(["evaluate", str(trained), *prefs, "--symmetry", "dihedral"]) == 0
+    averaged = json.loads(capsys.readouterr().out)
+    assert (plain["symmetry"], averaged["symmetry"]) == ("none", "dihedral")
+    pairs = list(zip(plain["results"], averaged["results"], strict=True))
+    assert all(a["optimum_mean"] == b["optimum_mean"] for a, b in pairs)  # the same layouts
+    assert any(a["return_mean"] != b["return_mean"] for a, b in pairs)  # another policy
+
+
 def test_evaluate_against_the_thesis_objectives_optimum(tmp_path, capsys):
     """``--discounted-optimum``: the thesis' objective's optimum on the same episodes, which
     ``gpbppo optimum --discounted`` at the run's gamma gives alone; a run that observed time

@@ -145,6 +145,12 @@ def test_gathering_only_commands_refuse_other_envs(host_run, tmp_path, command, 
     assert "deep-sea-treasure-v0" in err and len(err.strip().splitlines()) == 1
 
 
+def test_symmetry_is_refused_for_a_vector_environments_run(host_run, capsys):
+    assert main(["evaluate", str(host_run), "--symmetry", "flips"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()  # after MO-Gymnasium's own warning
+    assert "--symmetry maps a gathering grid; deep-sea-treasure-v0 is not one" in err[-1]
+
+
 def test_without_mo_gymnasium_the_error_names_the_extra(monkeypatch, capsys, tmp_path):
     import sys
 

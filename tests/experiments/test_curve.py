@@ -229,3 +229,28 @@ def test_the_curve_figure_zooms_on_the_trained_checkpoints_when_the_first_flatte
     wide = imread(plot_curve(low, tmp_path / "low")).shape[1]
     narrow = imread(plot_curve(even, tmp_path / "even")).shape[1]
     assert wide > 1.4 * narrow
+
+
+def test_a_curve_averaged_over_the_symmetries_is_another_curve(run, tmp_path, capsys):
+    """``--symmetry``: every checkpoint is evaluated averaged over the grid's symmetries, on the
+    same layouts; its settings differ from the plain curve's (so one is not resumed as the
+    other), while a curve.json of before the setting existed reads as the plain network's."""
+    out = tmp_path / "curve"
+    args = ["eval", "curve", str(run), "--preference", "0.5,0.5", "--episodes", "6"]
+    assert main([*args, "--out", str(out)]) == 0
+    plain = read_csv(out / "curve.csv")
+    summary = json.loads((out / "curve.json").read_text())
+    assert summary["symmetry"] == "none"
+    del summary["symmetry"]  # as an older curve wrote it: resumed, nothing evaluated again
+    (out / "curve.json").write_text(json.dumps(summary))
+    assert main([*args, "--out", str(out)]) == 0
+    assert read_csv(out / "curve.csv") == plain
+    capsys.readouterr()
+    assert main([*args, "--out", str(out), "--symmetry", "dihedral"]) == 2
+    assert "symmetry differ" in capsys.readouterr().err
+    averaged_out = tmp_path / "averaged"
+    assert main([*args, "--out", str(averaged_out), "--symmetry", "dihedral"]) == 0
+    averaged = read_csv(averaged_out / "curve.csv")
+    assert json.loads((averaged_out / "curve.json").read_text())["symmetry"] == "dihedral"
+    assert [r["optimum_mean"] for r in averaged] == [r["optimum_mean"] for r in plain]
+    assert [r["return_mean"] for r in averaged] != [r["return_mean"] for r in plain]

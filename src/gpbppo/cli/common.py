@@ -166,11 +166,37 @@ class HelpFormatter(argparse.HelpFormatter):
         return "\n".join(blocks)
 
 
-def gathering_policy(path, command: str):
-    """``load_policy(path)`` for a command that needs a gathering environment."""
+def gathering_policy(path, command: str, symmetry: str | None = None):
+    """``load_policy(path)`` for a command that needs a gathering environment, averaged over
+    ``symmetry`` where given (``Policy.with_symmetry``)."""
     from gpbppo.policy import load_policy
 
-    return load_policy(path).require_gathering(command)
+    return load_policy(path).require_gathering(command).with_symmetry(symmetry)
+
+
+def add_symmetry_argument(parser) -> None:
+    """``--symmetry``: evaluate the run's parameters in the network averaged over the grid's
+    symmetries (``PPOConfig.symmetry``), the run's own when not given."""
+
+    def symmetry(text: str) -> str:
+        # imported when parsing, not when building the parser (which imports no JAX)
+        from gpbppo.networks import check_symmetry
+
+        try:
+            return check_symmetry(text, "--symmetry")
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+
+    parser.add_argument(
+        "--symmetry",
+        type=symmetry,
+        default=None,
+        metavar="{none,flips,dihedral}",
+        help="gathering grids: average the network's outputs over the grid's symmetries "
+        "(flips: the mirrorings and the half turn; dihedral: also the quarter turns, square "
+        "grids): test-time averaging of the run's parameters, the network then equivariant "
+        "(|G| times the compute; default: the run's own, none unless trained with it)",
+    )
 
 
 __all__ = [
@@ -179,6 +205,7 @@ __all__ = [
     "MAX_SEED",
     "MAX_WEIGHTS",
     "HelpFormatter",
+    "add_symmetry_argument",
     "episodes",
     "finite_vector",
     "gathering_policy",

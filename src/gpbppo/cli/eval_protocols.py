@@ -17,6 +17,7 @@ from pathlib import Path
 from gpbppo.cli.common import (
     MAX_EPISODES,
     MAX_GRID_EPISODES,
+    add_symmetry_argument,
     episodes,
     gathering_policy,
     integer,
@@ -93,14 +94,15 @@ COUNTS = Argument(
 )
 
 
-def _baselines(runs: list[str] | None, gpb) -> dict | None:
-    """``--ppo`` runs keyed by their fixed preference; refuses a GPB PPO run and a run of
+def _baselines(runs: list[str] | None, gpb, symmetry: str | None = None) -> dict | None:
+    """``--ppo`` runs keyed by their fixed preference, averaged over ``symmetry`` where given
+    (``--symmetry`` applies to every run a protocol loads); refuses a GPB PPO run and a run of
     another number of objectives than the GPB run ``gpb``'s (a policy)."""
     if not runs:
         return None
     out = {}
     for run in runs:
-        policy = gathering_policy(run, "--ppo")
+        policy = gathering_policy(run, "--ppo", symmetry)
         if policy.config.preference is None:
             raise ValueError(f"--ppo {run} is a GPB PPO run; standard PPO runs have --preference")
         if policy.num_objectives != gpb.num_objectives:
@@ -129,7 +131,12 @@ def run_compare(args: argparse.Namespace, load: Callable, out: Path) -> None:
 
     gpb = load(args.run)
     rows = protocols.compare(
-        gpb, _baselines(args.ppo, gpb), out, args.episodes, args.seed, greedy=args.greedy
+        gpb,
+        _baselines(args.ppo, gpb, args.symmetry),
+        out,
+        args.episodes,
+        args.seed,
+        greedy=args.greedy,
     )
     print(
         ("greedy actions; " if args.greedy else "")
@@ -178,7 +185,9 @@ def run_time_shift(args: argparse.Namespace, load: Callable, out: Path) -> None:
     from gpbppo.experiments import protocols
 
     gpb = load(args.run)
-    protocols.time_shift(gpb, _baselines(args.ppo, gpb), out, args.episodes, args.seed)
+    protocols.time_shift(
+        gpb, _baselines(args.ppo, gpb, args.symmetry), out, args.episodes, args.seed
+    )
 
 
 def run_region_shift(args: argparse.Namespace, load: Callable, out: Path) -> None:
@@ -202,7 +211,7 @@ def run_infer(args: argparse.Namespace, load: Callable, out: Path) -> None:
     gpb = load(args.run)
     rows = inference(
         gpb,
-        _baselines(args.ppo, gpb),
+        _baselines(args.ppo, gpb, args.symmetry),
         out,
         counts=tuple(args.counts),
         episodes=args.episodes,
@@ -225,7 +234,14 @@ def run_curve(args: argparse.Namespace, load: Callable, out: Path) -> None:
     if args.preference:
         prefs = [parse_preference(p, first.num_objectives) for p in args.preference]
     rows = learning_curve(
-        args.run, out, prefs, args.episodes, args.seed, args.greedy, progress=True
+        args.run,
+        out,
+        prefs,
+        args.episodes,
+        args.seed,
+        args.greedy,
+        progress=True,
+        symmetry=args.symmetry,
     )
     print("paired % of the exact optimum of the same episodes at each checkpoint")
     for point in curve_summary(rows):
@@ -278,7 +294,7 @@ PROTOCOLS: dict[str, Protocol] = {
 
 def cmd_eval(args: argparse.Namespace) -> int:
     def load(path):
-        return gathering_policy(path, f"gpbppo eval {args.protocol}")
+        return gathering_policy(path, f"gpbppo eval {args.protocol}", args.symmetry)
 
     out = Path(args.out)
     # not created here: the results writers create it with their first file, so a bad run
@@ -308,4 +324,5 @@ def add_parser(sub) -> None:
         p.add_argument("--episodes", type=episodes(limit), default=spec.episodes)
         p.add_argument("--seed", type=seed, default=0)
         p.add_argument("--out", required=True, help="results directory")
+        add_symmetry_argument(p)
         p.set_defaults(func=cmd_eval)

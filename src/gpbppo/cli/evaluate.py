@@ -11,6 +11,7 @@ from pathlib import Path
 
 from gpbppo.cli.common import (
     MAX_WEIGHTS,
+    add_symmetry_argument,
     episodes,
     finite_vector,
     gathering_policy,
@@ -143,6 +144,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from gpbppo.preferences import SELECTED_PREFERENCES, parse_preference
 
     policy = load_policy(args.run)
+    if args.symmetry is not None and not is_gathering(policy.env_id):
+        raise ValueError(f"--symmetry maps a gathering grid; {policy.env_id} is not one")
+    policy = policy.with_symmetry(args.symmetry)
     if not is_gathering(policy.env_id):
         if args.discounted_optimum:
             raise ValueError(
@@ -174,6 +178,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                     "env_id": policy.env_id,
                     "seed": args.seed,
                     "greedy": args.greedy,
+                    "symmetry": policy.config.symmetry,
                     "results": rows,
                 },
                 indent=2,
@@ -182,7 +187,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         print(
             f"{policy.env_id}, {args.episodes} episodes per preference"
-            f"{' (greedy)' if args.greedy else ''}; {QUALITY_NOTE}"
+            f"{' (greedy)' if args.greedy else ''}"
+            + (f", averaged over its {policy.config.symmetry} symmetries" if args.symmetry else "")
+            + f"; {QUALITY_NOTE}"
         )
         print_table(rows)
     return 0
@@ -519,6 +526,7 @@ def add_parsers(sub) -> None:
         "episode; within the horizon, a gather-3obj layout may hold at most 16 items of "
         "positive value)",
     )
+    add_symmetry_argument(e)
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.set_defaults(func=cmd_evaluate)
 

@@ -44,6 +44,7 @@ def learning_curve(
     seed: int = 0,
     greedy: bool = False,
     progress: bool = False,
+    symmetry: str | None = None,
 ) -> list[dict]:
     """Evaluate every checkpoint of ``run_dir`` (oldest first) on the same episodes, but for
     those a curve of the same run and settings already in ``out`` holds (module docstring).
@@ -57,6 +58,8 @@ def learning_curve(
             the same layouts at every checkpoint, those ``gpbppo evaluate --seed`` plays).
         greedy: take the most likely action instead of sampling.
         progress: a bar over the checkpoints.
+        symmetry: evaluate each checkpoint averaged over the grid's symmetries
+            (``Policy.with_symmetry``); None: the run's own network.
 
     Returns the rows of ``curve.csv``: per checkpoint and preference ``step``, ``checkpoint``,
     ``evaluate``'s ``summary`` (``preference``, ``return_mean``, ...) and ``paired_summary``
@@ -71,7 +74,8 @@ def learning_curve(
     if not files:
         raise CheckpointError(f"{run_dir} holds no checkpoint (expected checkpoints/step_*.npz)")
     key = jax.random.PRNGKey(seed)
-    first = load_policy(files[0]).require_gathering("a learning curve (gpbppo eval curve)")
+    command = "a learning curve (gpbppo eval curve)"
+    first = load_policy(files[0]).require_gathering(command).with_symmetry(symmetry)
     env_id, prefs = first.env_id, _preferences(first, preferences)
     settings = {
         "run_fingerprint": run_fingerprint(run_dir),
@@ -79,6 +83,7 @@ def learning_curve(
         "episodes": episodes,
         "seed": seed,
         "greedy": greedy,
+        "symmetry": first.config.symmetry,
         "preferences": prefs.tolist(),
     }
     earlier = _earlier_rows(out, settings)
@@ -86,7 +91,7 @@ def learning_curve(
     todo = [file for file in files if checkpoint_step(file) not in evaluated]
     optimum, rows = None, []
     for file in tqdm(todo, desc="curve", unit="checkpoint", disable=not progress):
-        policy = load_policy(file).require_gathering("a learning curve (gpbppo eval curve)")
+        policy = load_policy(file).require_gathering(command).with_symmetry(symmetry)
         if policy.env_id != env_id:
             raise CheckpointError(f"{file} is of {policy.env_id}, the run's first of {env_id}")
         results = evaluate(policy, prefs, episodes, key, greedy=greedy)
@@ -128,13 +133,22 @@ def run_fingerprint(run_dir: Path) -> str:
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
 
 
+# settings a curve.json may lack (written before they existed), at the value it was made with
+SETTING_DEFAULTS = {"symmetry": "none"}
+
+
 def _earlier_rows(out: Path, settings: dict) -> list[dict]:
     """The rows of a curve already in ``out`` of the same run and settings (none if ``out``
     holds no curve); any other curve there is refused."""
     if not (out / "curve.json").is_file():
         return []
     earlier = read_json(out / "curve.json")
-    differ = [name for name, value in settings.items() if earlier.get(name) != value]
+    # a curve of before a setting existed was made at its default
+    differ = [
+        name
+        for name, value in settings.items()
+        if earlier.get(name, SETTING_DEFAULTS.get(name)) != value
+    ]
     if differ or not (out / "curve.csv").is_file():
         raise ValueError(
             f"{out} holds a learning curve of another run or other settings "
