@@ -7,7 +7,7 @@ Each file is the output of ``gpbppo evaluate RUN --json [--symmetry G]`` for one
 and seed for each ``G`` (so each run's figures under two ``G`` are paired: the same parameters
 on the same layouts). Prints, per ``G``, the paired % of the optimum at each preference, its
 mean over the preferences and the worst preference, each as the mean over runs ± the
-half-width of its 95% t interval; then each ``G`` against ``--base``: the mean of the runs'
+half-width of its 95% t interval (over two runs or more); then each ``G`` against ``--base``: the mean of the runs'
 differences, its 95% t interval and p-value (a paired t-test over runs, Holm-adjusted over the
 measures and ``G``, ``evaluation.stats.paired_comparisons``).
 
@@ -26,6 +26,7 @@ import numpy as np
 from scipy import stats
 
 from gpbppo.evaluation.stats import holm, paired_comparisons
+from gpbppo.networks.symmetry import SYMMETRIES
 from gpbppo.preferences import format_preference
 
 
@@ -82,20 +83,27 @@ def main(argv=None) -> None:
     print("| symmetry | runs | " + " | ".join(names) + " |")
     print("|" + "---|" * (len(names) + 2))
     by_symmetry = {}
-    for symmetry, per_run in table.items():
+    order = [args.base] + sorted(set(table) - {args.base}, key=SYMMETRIES.index)
+    for symmetry in order:
+        per_run = table[symmetry]
         if sorted(per_run) != runs:
             raise SystemExit(f"symmetry {symmetry} has runs {sorted(per_run)}, the base {runs}")
         values = measures(np.stack([per_run[r] for r in runs]), labels)
         by_symmetry[symmetry] = values
-        cells = [f"{values[m].mean():.1f} ± {half_width(values[m]):.1f}" for m in names]
+        cells = [
+            f"{values[m].mean():.1f}" + (f" ± {half_width(values[m]):.1f}" if len(runs) > 1 else "")
+            for m in names
+        ]
         print(f"| {symmetry} | {len(runs)} | " + " | ".join(cells) + " |")
+    if len(runs) < 2:
+        print("\n(one run: no interval over runs)")
+        return
     print()
     print("| symmetry | against | measure | difference | 95% interval | p (Holm) |")
     print("|---|---|---|---|---|---|")
     rows = []
-    for symmetry, values in by_symmetry.items():
-        if symmetry == args.base:
-            continue
+    for symmetry in order[1:]:
+        values = by_symmetry[symmetry]
         for m in names:
             pair = {symmetry: values[m], args.base: by_symmetry[args.base][m]}
             rows.append((symmetry, m, paired_comparisons(pair)[0]))
