@@ -125,7 +125,7 @@ def test_evaluate_json_pairs_the_episodes_with_their_optimum(trained, capsys):
         assert alone["optimum_items_mean"] == pytest.approx(row["optimum_items_mean"])
 
 
-def test_evaluate_averages_a_run_over_the_grids_symmetries(trained, capsys):
+def test_evaluate_averages_a_run_over_the_grids_symmetries(trained, capsys, tmp_path):
     """``--symmetry dihedral``: the run's parameters in the network averaged over the square's
     eight symmetries, played on the same layouts; a vector environment's run is refused."""
     prefs = ["--preference", "0.7,0.3", "--preference", "1,0", "--episodes", "20", "--json"]
@@ -137,6 +137,11 @@ def test_evaluate_averages_a_run_over_the_grids_symmetries(trained, capsys):
     pairs = list(zip(plain["results"], averaged["results"], strict=True))
     assert all(a["optimum_mean"] == b["optimum_mean"] for a, b in pairs)  # the same layouts
     assert any(a["return_mean"] != b["return_mean"] for a, b in pairs)  # another policy
+    # the protocols take it too, and record it
+    out = tmp_path / "compare"
+    argv = ["eval", "compare", str(trained), "--episodes", "4", "--out", str(out)]
+    assert main([*argv, "--symmetry", "flips"]) == 0
+    assert json.loads((out / "compare.json").read_text())["symmetry"] == "flips"
 
 
 def test_evaluate_against_the_thesis_objectives_optimum(tmp_path, capsys):

@@ -188,7 +188,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(
             f"{policy.env_id}, {args.episodes} episodes per preference"
             f"{' (greedy)' if args.greedy else ''}"
-            + (f", averaged over its {policy.config.symmetry} symmetries" if args.symmetry else "")
+            + (
+                f", averaged over the grid's symmetries ({policy.config.symmetry})"
+                if args.symmetry
+                else ""
+            )
             + f"; {QUALITY_NOTE}"
         )
         print_table(rows)

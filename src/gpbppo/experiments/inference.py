@@ -125,6 +125,7 @@ def inference(
     summary = {
         "protocol": "inference",
         "env_id": gpb.env_id,
+        "symmetry": gpb.config.symmetry,
         "gpb_checkpoint": str(gpb.meta.get("file", "in-memory")),
         "ppo_checkpoints": {
             str(list(p)): str(pol.meta.get("file", "in-memory"))

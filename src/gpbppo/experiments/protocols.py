@@ -90,6 +90,7 @@ def front(
     summary = {
         "protocol": "front",
         "env_id": policy.env_id,
+        "symmetry": policy.config.symmetry,
         "checkpoint": _source(policy),
         "episodes": episodes,
         "seed": seed,
@@ -178,6 +179,7 @@ def compare(
         {
             "protocol": "compare",
             "env_id": gpb.env_id,
+            "symmetry": gpb.config.symmetry,
             "episodes": episodes,
             "seed": seed,
             "greedy": greedy,
@@ -218,6 +220,7 @@ def granularity(
     write_csv(Path(out) / "granularity.csv", rows)
     summary = {
         "protocol": "granularity",
+        "symmetry": {name: model.config.symmetry for name, model in models.items()},
         "episodes": episodes,
         "seed": seed,
         "test": "paired t-test over preferences, Holm-corrected",
@@ -302,6 +305,7 @@ def time_shift(
         {
             "protocol": "time_shift",
             "env_id": gpb.env_id,
+            "symmetry": gpb.config.symmetry,
             "episodes": episodes,
             "seed": seed,
             "horizon": horizon,
@@ -363,6 +367,7 @@ def region_shift(
         {
             "protocol": "region_shift",
             "env_id": policy.env_id,
+            "symmetry": policy.config.symmetry,
             "episodes": episodes,
             "seed": seed,
             "horizon": setting["horizon"],
