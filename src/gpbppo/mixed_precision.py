@@ -22,6 +22,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from gpbppo.choices import check_choice
+
 FLOAT32 = "float32"
 BF16 = "bf16"
 PRECISIONS = (FLOAT32, BF16)
@@ -34,9 +36,7 @@ _DIMENSIONS = ("NHWC", "HWIO", "NHWC")
 
 def check_precision(precision: str, name: str = "precision") -> str:
     """``precision`` if it is one of ``PRECISIONS``, else ``ValueError`` naming ``name``."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"{name} must be one of {', '.join(PRECISIONS)}, got {precision!r}")
-    return precision
+    return check_choice(precision, PRECISIONS, name)
 
 
 def _bf16(x: jax.Array) -> jax.Array:

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gpbppo.choices import check_choice
+
 TRACKERS = ("tensorboard", "wandb")
 WANDB_MODES = ("offline", "online", "disabled")
 
@@ -64,8 +66,7 @@ class WandbTracker:
     """One W&B run (offline unless ``mode="online"``) holding the config and every metric."""
 
     def __init__(self, run_dir: str | Path, config: dict, name: str, project: str, mode: str):
-        if mode not in WANDB_MODES:
-            raise ValueError(f"wandb mode must be one of {', '.join(WANDB_MODES)}, got {mode!r}")
+        check_choice(mode, WANDB_MODES, "wandb mode")
         try:
             import wandb
         except ImportError as err:

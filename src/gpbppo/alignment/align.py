@@ -28,6 +28,7 @@ import numpy as np
 from gpbppo.alignment.demos import load_demonstrations
 from gpbppo.alignment.infer import infer_preference
 from gpbppo.bounded_io import read_json
+from gpbppo.choices import check_choice
 from gpbppo.evaluation.rollout import evaluate
 from gpbppo.evaluation.scenarios import region_shift_episodes, time_shift_rewards
 from gpbppo.policy import Policy
@@ -179,22 +180,22 @@ def combine(experts: list[Expert], rule: str, front: Front | None = None) -> np.
     """One preference ``(K,)`` for ``experts`` under ``rule`` (``front`` needed for maxmin)."""
     if not experts:
         raise ValueError("no experts to combine")
+    check_choice(rule, RULES, "rule")
     prefs = np.stack([e.preference for e in experts]).astype(np.float64)  # (X, K)
     importance = np.asarray([e.importance for e in experts], np.float64)  # (X,)
     if rule == "mean":
         w = importance @ prefs / importance.sum()
         return (w / w.sum()).astype(np.float32)
-    if rule == "maxmin":
-        if front is None:
-            raise ValueError("the maxmin rule needs the policy's front")
-        utilities = scalarize(front.objectives[:, None, :], prefs[None, :, :])  # (P, X)
-        worst = utilities.min(1)
-        # among near-ties of the worst case, the best importance-weighted mean utility
-        near = worst >= worst.max() - 1e-9
-        mean = utilities @ importance / importance.sum()
-        best = int(np.argmax(np.where(near, mean, -np.inf)))
-        return front.preferences[best].astype(np.float32)
-    raise ValueError(f"rule must be one of {', '.join(RULES)}, got {rule!r}")
+    # maxmin
+    if front is None:
+        raise ValueError("the maxmin rule needs the policy's front")
+    utilities = scalarize(front.objectives[:, None, :], prefs[None, :, :])  # (P, X)
+    worst = utilities.min(1)
+    # among near-ties of the worst case, the best importance-weighted mean utility
+    near = worst >= worst.max() - 1e-9
+    mean = utilities @ importance / importance.sum()
+    best = int(np.argmax(np.where(near, mean, -np.inf)))
+    return front.preferences[best].astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -273,8 +274,7 @@ def align(
     ``front`` is measured when ``rule == "maxmin"`` and none is given. Region alignments act
     with ``lookahead`` steps of ``rollouts`` look-ahead rollouts (1: the current region's).
     """
-    if rule not in RULES:
-        raise ValueError(f"rule must be one of {', '.join(RULES)}, got {rule!r}")
+    check_choice(rule, RULES, "rule")
     if not experts:
         raise ValueError("align needs at least one expert")
     if episodes < 1:

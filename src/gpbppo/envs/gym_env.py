@@ -27,6 +27,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from gpbppo.choices import check_choice
 from gpbppo.envs.gathering.numpy_env import NUM_ACTIONS, GatheringStepper
 from gpbppo.envs.gathering.render import render_rgb, render_text
 from gpbppo.envs.gym_registration import (  # noqa: F401  (still importable from here)
@@ -62,10 +63,7 @@ class GatheringGymEnv(gymnasium.Env):
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
-        if obs_format not in OBS_FORMATS:
-            raise ValueError(
-                f"obs_format must be one of {', '.join(OBS_FORMATS)}, got {obs_format!r}"
-            )
+        check_choice(obs_format, OBS_FORMATS, "obs_format")
         self.dynamics = GatheringStepper(env_id, **overrides)
         self.env_id = env_id
         self.render_mode = render_mode

@@ -28,6 +28,7 @@ from typing import Any
 
 import jax.numpy as jnp
 
+from gpbppo.choices import check_choice
 from gpbppo.envs.deep_sea_treasure import DeepSeaTreasure
 from gpbppo.envs.gathering.env import GatheringEnv
 from gpbppo.envs.gathering.layouts import PRESETS, REGION_PREFERENCES, VERSION, GatheringSpec
@@ -69,8 +70,7 @@ def env_kind(env_id: str, rollout: str = "auto") -> EnvKind:
     building it: JAX where the id has a JAX version (unless "host"), else host. ``ValueError``
     for a rollout the id cannot have. An id that is neither a JAX environment nor a
     MO-Gymnasium one is only found out by ``load_env``."""
-    if rollout not in ROLLOUTS:
-        raise ValueError(f"rollout must be one of {', '.join(ROLLOUTS)}, got {rollout!r}")
+    check_choice(rollout, ROLLOUTS, "rollout")
     gathering = _is_gathering(env_id)
     if gathering and rollout == HOST:
         raise ValueError(

@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from gpbppo.choices import check_choice
 from gpbppo.envs.gathering import GatheringEnv
 from gpbppo.envs.registry import load_env
 from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
@@ -193,9 +194,7 @@ LOSSES = (REGRET, CROSS_ENTROPY)
 
 def check_loss(loss: str) -> str:
     """``loss`` if it is one of ``LOSSES``, else ``ValueError`` listing them."""
-    if loss not in LOSSES:
-        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
-    return loss
+    return check_choice(loss, LOSSES, "loss")
 
 
 def imitation_loss(network, params, observations, preferences, regrets, loss: str = REGRET):

@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from gpbppo.choices import check_choice
 from gpbppo.envs.registry import spec_of
 from gpbppo.experiments import protocols
 from gpbppo.experiments.report import write_report
@@ -77,14 +78,11 @@ def reproduce(
     """
     if eval_blocks < 1:
         raise ValueError(f"eval_blocks must be >= 1, got {eval_blocks}")
-    if experiment not in EXPERIMENTS:
-        raise ValueError(f"experiment must be one of {', '.join(EXPERIMENTS)}, got {experiment!r}")
+    check_choice(experiment, EXPERIMENTS, "experiment")
     if isinstance(budget, Budget):
         b, budget = budget, "custom"
-    elif budget in BUDGETS:
-        b = BUDGETS[budget][experiment]
     else:
-        raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+        b = BUDGETS[check_choice(budget, BUDGETS, "budget")][experiment]
     env_id = EXPERIMENTS[experiment]
     out = Path(out)
     models, results = out / "models", out / "results"

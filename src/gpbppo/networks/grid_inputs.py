@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpbppo.choices import check_choice
 from gpbppo.envs.gathering.env import DIRECTIONS
 
 
@@ -34,9 +35,7 @@ PREFERENCE_INPUTS = (PLANES, WEIGHTED, SCALED)
 
 def check_preference_input(value: str, name: str = "preference_input") -> str:
     """``value`` if it is one of ``PREFERENCE_INPUTS``, else ``ValueError`` listing them."""
-    if value not in PREFERENCE_INPUTS:
-        raise ValueError(f"{name} must be one of {', '.join(PREFERENCE_INPUTS)}, got {value!r}")
-    return value
+    return check_choice(value, PREFERENCE_INPUTS, name)
 
 
 def item_values(

@@ -37,15 +37,15 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
+from gpbppo.choices import check_choice
+
 NONE, FLIPS, DIHEDRAL = "none", "flips", "dihedral"
 SYMMETRIES = (NONE, FLIPS, DIHEDRAL)
 
 
 def check_symmetry(symmetry: str, name: str = "symmetry") -> str:
     """``symmetry`` if it is one of ``SYMMETRIES``, else ``ValueError`` naming them."""
-    if symmetry not in SYMMETRIES:
-        raise ValueError(f"{name} must be one of {', '.join(SYMMETRIES)}, got {symmetry!r}")
-    return symmetry
+    return check_choice(symmetry, SYMMETRIES, name)
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from gpbppo.choices import check_choice
 from gpbppo.envs.registry import ROLLOUTS, portable_env_id, resolve_env_id
 from gpbppo.mixed_precision import PRECISIONS, check_precision
 from gpbppo.networks import check_preference_input, check_symmetry
@@ -234,15 +235,8 @@ class PPOConfig:
         get_preset(self.preset)  # ValueError naming the known presets
         validate_sampling(self.sampling, "config.sampling")
         check_preference_input(self.preference_input, "config.preference_input")
-        if self.value_loss not in VALUE_LOSSES:
-            raise ValueError(
-                f"config.value_loss must be one of {', '.join(VALUE_LOSSES)}, "
-                f"got {self.value_loss!r}"
-            )
-        if self.rollout not in ROLLOUTS:
-            raise ValueError(
-                f"config.rollout must be one of {', '.join(ROLLOUTS)}, got {self.rollout!r}"
-            )
+        check_choice(self.value_loss, VALUE_LOSSES, "config.value_loss")
+        check_choice(self.rollout, ROLLOUTS, "config.rollout")
         if not self.mlp_features or any(not isinstance(f, int) or f < 1 for f in self.mlp_features):
             raise ValueError(
                 f"config.mlp_features must be positive integers, got {self.mlp_features!r}"
