@@ -6,7 +6,7 @@ over the grid's cells (``attention_layers=2``), or averaged over the grid's symm
 the same invocation, and XLA's FLOPs per training step.
 
 Usage: python benchmarks/preset_throughput.py [--env gather-2obj gather-3obj] [--updates 8]
-           [--repeats 3]
+           [--repeats 3] [--variants NAME ...]
 
 Why: the egocentric view convolves a (2H - 1, 2W - 1) grid, so ``aligned`` trains several times
 slower than the thesis' network; folding the view's cells into channels is lossless and
@@ -39,10 +39,19 @@ def main() -> None:
     parser.add_argument("--env", nargs="+", default=["gather-2obj", "gather-3obj"])
     parser.add_argument("--updates", type=int, default=8)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        choices=list(VARIANTS),
+        default=list(VARIANTS),
+        metavar="NAME",
+        help=f"time only these (default all: {', '.join(VARIANTS)}); 'aligned' is the base",
+    )
     args = parser.parse_args()
+    variants = {name: VARIANTS[name] for name in dict.fromkeys(["aligned", *args.variants])}
     print(machine())
     print(f"load before: {load_average()}")
-    compare_training(args.env, VARIANTS, "aligned", lambda config: args.updates, args.repeats)
+    compare_training(args.env, variants, "aligned", lambda config: args.updates, args.repeats)
     print(f"load after: {load_average()}")
 
 
