@@ -35,12 +35,13 @@ LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     (
         0,
         "foundations: pytrees, version, files, results files, reference numbers, compile "
-        "cache, config presets",
+        "cache, config presets, the check of a named option's choices",
         (
             "gpbppo._version",
             "gpbppo.presets",
             "gpbppo.compilation_cache",
             "gpbppo.struct",
+            "gpbppo.choices",
             "gpbppo.files",
             "gpbppo.bounded_io",  # bounded readers of untrusted .npz and JSON files
             "gpbppo.results_io",
