@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from gpbppo.choices import check_choice
+from gpbppo.convolution import conv_vmap_rule, kernel_patches, per_run_vmap_rule
 
 FLOAT32 = "float32"
 BF16 = "bf16"
@@ -111,7 +112,8 @@ def conv3x3(x: jax.Array, kernel: jax.Array) -> jax.Array:
 
 @jax.custom_batching.custom_vmap
 def _conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
-    """bf16 ``x`` and ``kernel`` -> the float32 "SAME" convolution; batched by ``_vmap_conv``."""
+    """bf16 ``x`` and ``kernel`` -> the float32 "SAME" convolution; batched by
+    ``convolution.conv_vmap_rule``."""
     return jax.lax.conv_general_dilated(
         x,
         kernel,
@@ -122,41 +124,19 @@ def _conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
     )
 
 
-@_conv.def_vmap
-def _vmap_conv(axis_size, in_batched, x, kernel):
-    """As ``networks.layers._vmap_conv``: one kernel folds the batch into the conv's own; a batch of
-    kernels (vmapped runs) is mapped one kernel at a time, not run as a grouped convolution
-    (XLA:CPU's slow path)."""
-    x_batched, kernel_batched = in_batched
-    if not kernel_batched:
-        out = _conv(x.reshape(-1, *x.shape[2:]), kernel)
-        return out.reshape(axis_size, -1, *out.shape[1:]), True
-    if not x_batched:
-        x = jnp.broadcast_to(x, (axis_size, *x.shape))
-    return jax.lax.map(lambda pair: _conv(*pair), (x, kernel)), True
+_conv.def_vmap(conv_vmap_rule(_conv))  # as networks.layers' conv (gpbppo.convolution)
 
 
 @jax.custom_batching.custom_vmap
 def _kernel_gradient(x: jax.Array, grad: jax.Array) -> jax.Array:
     """``(3, 3, C, F)`` float32 from bf16 ``x (B, H, W, C)`` and ``grad (B, H, W, F)``: one
-    ``(9C, BHW) @ (BHW, F)`` matmul over channel-major patches (``networks.layers._kernel_gradient``)."""
-    _, height, width, channels = x.shape
-    padded = jnp.pad(x.transpose(3, 0, 1, 2), ((0, 0), (0, 0), (1, 1), (1, 1)))  # (C,B,H+2,W+2)
-    patches = jnp.stack(
-        [padded[:, :, dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
-    ).reshape(9 * channels, -1)  # (9 C, B H W)
-    grad_kernel = _contract(patches, grad.reshape(-1, grad.shape[-1]), (1,), (0,))
+    bf16 contraction over ``convolution.kernel_patches``; vmapped one run at a time."""
+    channels = x.shape[-1]
+    grad_kernel = _contract(kernel_patches(x), grad.reshape(-1, grad.shape[-1]), (1,), (0,))
     return grad_kernel.reshape(3, 3, channels, -1)
 
 
-@_kernel_gradient.def_vmap
-def _vmap_kernel_gradient(axis_size, in_batched, x, grad):
-    """One run at a time, as ``networks.layers._vmap_kernel_gradient``."""
-    x, grad = (
-        a if batched else jnp.broadcast_to(a, (axis_size, *a.shape))
-        for a, batched in zip((x, grad), in_batched, strict=True)
-    )
-    return jax.lax.map(lambda pair: _kernel_gradient(*pair), (x, grad)), True
+_kernel_gradient.def_vmap(per_run_vmap_rule(_kernel_gradient))
 
 
 @jax.custom_vjp

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpbppo import mixed_precision
+from gpbppo.convolution import conv_vmap_rule, kernel_patches, per_run_vmap_rule
 from gpbppo.mixed_precision import FLOAT32, check_precision
 
 _DIMENSIONS = ("NHWC", "HWIO", "NHWC")
@@ -20,25 +21,13 @@ _DIMENSIONS = ("NHWC", "HWIO", "NHWC")
 
 @jax.custom_batching.custom_vmap
 def _conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
-    """``lax.conv``, stride 1, "SAME" padding, NHWC x HWIO -> NHWC; batched by ``_vmap_conv``."""
+    """``lax.conv``, stride 1, "SAME" padding, NHWC x HWIO -> NHWC; batched by
+    ``convolution.conv_vmap_rule``."""
     return jax.lax.conv_general_dilated(x, kernel, (1, 1), "SAME", dimension_numbers=_DIMENSIONS)
 
 
-@_conv.def_vmap
-def _vmap_conv(axis_size, in_batched, x, kernel):
-    """vmap of a convolution: a batch of inputs with one kernel folds into the conv's own batch
-    dimension; a batch of kernels (vmapped training runs) is mapped one kernel at a time.
-
-    Why: vmap's default turns per-run kernels into one grouped convolution, which XLA:CPU runs
-    on a slow path (ten vmapped runs trained at 0.3x the speed of the same runs in sequence).
-    """
-    x_batched, kernel_batched = in_batched
-    if not kernel_batched:
-        out = _conv(x.reshape(-1, *x.shape[2:]), kernel)
-        return out.reshape(axis_size, -1, *out.shape[1:]), True
-    if not x_batched:
-        x = jnp.broadcast_to(x, (axis_size, *x.shape))
-    return jax.lax.map(lambda pair: _conv(*pair), (x, kernel)), True
+# batched inputs fold into the conv's batch; per-run kernels are mapped (gpbppo.convolution)
+_conv.def_vmap(conv_vmap_rule(_conv))
 
 
 @jax.custom_vjp
@@ -61,28 +50,14 @@ def _conv3x3_forward(x, kernel):
 
 @jax.custom_batching.custom_vmap
 def _kernel_gradient(x: jax.Array, grad: jax.Array) -> jax.Array:
-    """``(3, 3, C, F)``: d/dkernel[dy, dx, c, f] = sum_{b,h,w} x_pad[b, h+dy, w+dx, c] grad[b, h, w, f].
-
-    Patches laid out ``(9 C, B H W)`` make it one plain ``(9C, BHW) @ (BHW, F)`` matmul, which
-    measured faster than the same contraction as a convolution or over ``(BHW, 9C)`` patches.
-    """
-    _, height, width, channels = x.shape
-    padded = jnp.pad(x.transpose(3, 0, 1, 2), ((0, 0), (0, 0), (1, 1), (1, 1)))  # (C,B,H+2,W+2)
-    patches = jnp.stack(
-        [padded[:, :, dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
-    )  # (9, C, B, H, W)
-    grad_kernel = patches.reshape(9 * channels, -1) @ grad.reshape(-1, grad.shape[-1])
+    """``(3, 3, C, F)``: d/dkernel of the conv at ``x (B, H, W, C)`` given ``grad (B, H, W, F)``,
+    one matmul over ``convolution.kernel_patches``; vmapped one run at a time."""
+    channels = x.shape[-1]
+    grad_kernel = kernel_patches(x) @ grad.reshape(-1, grad.shape[-1])
     return grad_kernel.reshape(3, 3, channels, -1)
 
 
-@_kernel_gradient.def_vmap
-def _vmap_kernel_gradient(axis_size, in_batched, x, grad):
-    """One run at a time: batched, the patches' layout cost a transpose as large as the matmul."""
-    x, grad = (
-        a if batched else jnp.broadcast_to(a, (axis_size, *a.shape))
-        for a, batched in zip((x, grad), in_batched, strict=True)
-    )
-    return jax.lax.map(lambda pair: _kernel_gradient(*pair), (x, grad)), True
+_kernel_gradient.def_vmap(per_run_vmap_rule(_kernel_gradient))
 
 
 def _conv3x3_backward(residuals, grad):

@@ -61,14 +61,14 @@ def time_to_go(time, horizon: int) -> np.ndarray:
     return steps_left * (np.float32(1) / np.float32(horizon))
 
 
-class NumpyGathering:
-    """``num_envs`` gathering environments of ``env_id`` stepped together (see the module)."""
+class _Geometry:
+    """What both steppers know of ``env_id``'s grid before any state: its validated spec, sizes,
+    horizon, walls and regions, and the observation's shape ``(H, W, C)``."""
 
-    def __init__(self, env_id="gather-2obj", num_envs: int = 1, seed: int = 0, **overrides):
+    def __init__(self, env_id, **overrides):
         spec = build_spec(env_id, **overrides)
         self.env_id = env_id
         self.spec = spec
-        self.num_envs = int(num_envs)
         self.height, self.width = spec.height, spec.width
         self.num_objectives = spec.num_objectives
         self.items_per_objective = spec.items_per_objective
@@ -79,6 +79,14 @@ class NumpyGathering:
         channels = 2 + self.num_objectives + (self.time_horizon is not None)
         self.observation_shape = (self.height, self.width, channels)
         self.walls, self.region_map = validate_spec(spec)
+
+
+class NumpyGathering(_Geometry):
+    """``num_envs`` gathering environments of ``env_id`` stepped together (see the module)."""
+
+    def __init__(self, env_id="gather-2obj", num_envs: int = 1, seed: int = 0, **overrides):
+        super().__init__(env_id, **overrides)
+        self.num_envs = int(num_envs)
         self._free = (~self.walls).astype(np.float32)
         self._free_flat = ~self.walls.reshape(-1)
         self._kinds = np.arange(1, self.num_objectives + 1, dtype=np.int32)
@@ -190,7 +198,7 @@ class NumpyGathering:
         return obs, reward, terminated, truncated, final_obs
 
 
-class GatheringStepper:
+class GatheringStepper(_Geometry):
     """One gathering environment stepped in plain Python (see the module).
 
     ``obs`` is the live ``(H, W, C)`` float32 observation, updated in place by ``reset``,
@@ -199,18 +207,7 @@ class GatheringStepper:
     """
 
     def __init__(self, env_id="gather-2obj", **overrides):
-        spec = build_spec(env_id, **overrides)
-        self.env_id = env_id
-        self.spec = spec
-        self.height, self.width = spec.height, spec.width
-        self.num_objectives = spec.num_objectives
-        self.items_per_objective = spec.items_per_objective
-        self.num_actions = NUM_ACTIONS
-        self.max_steps = spec.max_steps
-        self.time_horizon = spec.max_steps if spec.observe_time else None
-        channels = 2 + self.num_objectives + (self.time_horizon is not None)
-        self.observation_shape = (self.height, self.width, channels)
-        self.walls, self.region_map = validate_spec(spec)
+        super().__init__(env_id, **overrides)
         self._walls = self.walls.tolist()  # Python lists: scalar reads ~5x faster than NumPy's
         self._free_cells = np.flatnonzero(~self.walls.reshape(-1))
         self._kinds = np.arange(1, self.num_objectives + 1, dtype=np.int32)
