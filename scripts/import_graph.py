@@ -52,8 +52,15 @@ LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     (2, "preferences", ("gpbppo.preferences",)),
     (
         3,
-        "networks (their mixed-precision ops, their action distributions) and the PPO trainer",
-        ("gpbppo.mixed_precision", "gpbppo.distributions", "gpbppo.networks", "gpbppo.ppo"),
+        "networks (their convolution's shared parts, mixed-precision ops, action distributions) "
+        "and the PPO trainer",
+        (
+            "gpbppo.convolution",
+            "gpbppo.mixed_precision",
+            "gpbppo.distributions",
+            "gpbppo.networks",
+            "gpbppo.ppo",
+        ),
     ),
     (
         4,
