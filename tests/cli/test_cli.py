@@ -134,6 +134,11 @@ def test_evaluate_averages_a_run_over_the_grids_symmetries(trained, capsys, tmp_
     assert main(["evaluate", str(trained), *prefs, "--symmetry", "dihedral"]) == 0
     averaged = json.loads(capsys.readouterr().out)
     assert (plain["symmetry"], averaged["symmetry"]) == ("none", "dihedral")
+    table = ["evaluate", str(trained), "--episodes", "4"]
+    assert main([*table, "--symmetry", "dihedral"]) == 0
+    assert "averaged over the grid's symmetries (dihedral)" in capsys.readouterr().out
+    assert main([*table, "--symmetry", "none"]) == 0  # as trained: nothing averaged to say
+    assert "averaged" not in capsys.readouterr().out.splitlines()[0]
     pairs = list(zip(plain["results"], averaged["results"], strict=True))
     assert all(a["optimum_mean"] == b["optimum_mean"] for a, b in pairs)  # the same layouts
     assert any(a["return_mean"] != b["return_mean"] for a, b in pairs)  # another policy

@@ -190,7 +190,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"{' (greedy)' if args.greedy else ''}"
             + (
                 f", averaged over the grid's symmetries ({policy.config.symmetry})"
-                if args.symmetry
+                if policy.config.symmetry != "none"  # also a run trained averaged
                 else ""
             )
             + f"; {QUALITY_NOTE}"
