@@ -37,8 +37,8 @@ from gpbppo.networks.symmetry import (
     NONE,
     action_permutation,
     average_outputs,
+    check_symmetric_env,
     group,
-    invariant_layout,
 )
 
 if TYPE_CHECKING:  # annotations only: the config's package imports this module
@@ -368,21 +368,8 @@ def make_network(config: PPOConfig, env, env_params=None) -> ActorCritic | MLPAc
             f"space_to_depth={config.space_to_depth} needs a grid observation; this "
             f"environment observes vectors {tuple(env.observation_shape)}"
         )
+    check_symmetric_env(config.symmetry, env, env_params, "symmetry")
     directions = getattr(env, "action_directions", None)
-    if config.symmetry != NONE:
-        if len(env.observation_shape) == 1 or directions is None:
-            raise ValueError(
-                f"symmetry={config.symmetry!r} maps a grid and its actions' directions (the "
-                f"gathering grids); this environment observes {tuple(env.observation_shape)}"
-                + ("" if len(env.observation_shape) == 1 else " without action directions")
-            )
-        group(config.symmetry, *env.observation_shape[:2])  # 'dihedral' needs a square grid
-        walls = getattr(env_params, "walls", None)
-        if walls is not None and not invariant_layout(walls, config.symmetry):
-            raise ValueError(
-                f"symmetry={config.symmetry!r}: this layout's walls are not mapped onto "
-                "themselves by every element, so its dynamics are not symmetric"
-            )
     if len(env.observation_shape) == 1:
         return MLPActorCritic(
             num_actions=env.num_actions,

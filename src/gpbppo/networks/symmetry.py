@@ -135,6 +135,46 @@ def invariant_layout(walls: np.ndarray, symmetry: str) -> bool:
     )
 
 
+def check_symmetric_env(symmetry: str, env, env_params=None, name: str = "symmetry") -> None:
+    """``ValueError`` unless ``symmetry`` can map ``env``'s states: a grid observation ``(H, W,
+    C)`` with ``env.action_directions``, square for "dihedral", and walls (``env_params.walls``,
+    where given) that every element maps onto themselves. ``name``: the option, for the
+    message."""
+    if symmetry == NONE:
+        return
+    shape = tuple(env.observation_shape)
+    directions = getattr(env, "action_directions", None)
+    if len(shape) == 1 or directions is None:
+        raise ValueError(
+            f"{name}={symmetry!r} maps a grid and its actions' directions (the gathering grids); "
+            f"this environment observes {shape}"
+            + ("" if len(shape) == 1 else " without action directions")
+        )
+    group(symmetry, *shape[:2])  # 'dihedral' needs a square grid
+    walls = getattr(env_params, "walls", None)
+    if walls is not None and not invariant_layout(walls, symmetry):
+        raise ValueError(
+            f"{name}={symmetry!r}: this layout's walls are not mapped onto themselves by every "
+            "element, so its dynamics are not symmetric"
+        )
+
+
+def map_samples(
+    obs: jnp.ndarray,
+    action: jnp.ndarray,
+    index: jnp.ndarray,
+    elements: Sequence[GridMap],
+    permutations: np.ndarray,
+) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Each sample mapped by an element of its own: ``obs (B, H, W, C)``, ``action (B,)``,
+    ``index (B,)`` into ``elements`` (``G``; their ``permutations (G, A)``) -> ``obs'[b] =
+    elements[index[b]].grid(obs[b])``, ``action'[b] = permutations[index[b], action[b]]`` (the
+    same shapes: every element of a group keeps the grid's shape)."""
+    mapped = jnp.stack([g.grid(obs) for g in elements])  # (G, B, H, W, C)
+    obs = jnp.take_along_axis(mapped, index.reshape(1, -1, 1, 1, 1), axis=0)[0]
+    return obs, jnp.asarray(permutations)[index, action]
+
+
 def average_outputs(
     logits: jnp.ndarray, values: jnp.ndarray, permutations: np.ndarray
 ) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -154,7 +194,9 @@ __all__ = [
     "GridMap",
     "action_permutation",
     "average_outputs",
+    "check_symmetric_env",
     "check_symmetry",
     "group",
     "invariant_layout",
+    "map_samples",
 ]

@@ -105,6 +105,15 @@ class PPOConfig:
     environment (drawn from ``sampling``), with V-trace advantages and value targets from the
     vector critic at those preferences (the actions were chosen under the played one). 0: the
     thesis' loss; M multiplies the update's network passes by about 1 + M."""
+    sample_symmetry: str = "none"
+    """Gathering grids: each epoch trains on every transition mapped by an element of this
+    group of the grid's symmetries (``networks.symmetry``: "flips" or "dihedral"), drawn at
+    random per transition: its observation's grid and its action mapped together, its
+    advantage and value targets kept (a symmetry maps a layout's returns onto themselves), its
+    old log-probability too: the clipped ratio pi(g a | g s) / pi_old(a | s) is then the
+    importance ratio of the mapped transition, whose behaviour policy is the old one mapped, and
+    the trust region pulls the policy towards equivariance. Data augmentation at no extra network passes, unlike ``symmetry``'s average.
+    "none": the thesis' loss."""
     observe_time: bool = False
     """Gathering grids: observe the time to go as one more input plane and treat the horizon as
     terminal (no bootstrap). The thesis does neither, which makes its objective an infinite-
@@ -257,6 +266,7 @@ class PPOConfig:
                 f"layer's channels, conv_features[-1] = {self.conv_features[-1]}"
             )
         check_symmetry(self.symmetry, "config.symmetry")
+        check_symmetry(self.sample_symmetry, "config.sample_symmetry")
         check_precision(self.precision, name="config.precision")
         if self.relabel_preferences and self.preference is not None:
             raise ValueError(

@@ -32,8 +32,12 @@ from gpbppo.networks import (
     ActorCritic,
     MLPActorCritic,
     action_distribution,
+    action_permutation,
+    check_symmetric_env,
+    group,
     init_params,
     make_network,
+    map_samples,
     update_observation_stats,
 )
 from gpbppo.ppo.config import FIXED, PPOConfig
@@ -118,6 +122,9 @@ class PPO:
     def __post_init__(self):
         self.config.validate(self.env.num_objectives)
         check_rollout_memory(self.config, self.env.observation_shape)
+        check_symmetric_env(
+            self.config.sample_symmetry, self.env, self.env_params, "sample_symmetry"
+        )
 
     @classmethod
     def create(cls, config: PPOConfig) -> PPO:
@@ -154,6 +161,25 @@ class PPO:
         if not c.anneal_lr:
             return jnp.asarray(c.learning_rate, jnp.float32)
         return c.learning_rate * (1.0 - update / c.num_updates)
+
+    # ------------------------------------------------------ sample symmetry
+    @cached_property
+    def sample_maps(self) -> tuple[tuple, np.ndarray] | None:
+        """The elements of ``config.sample_symmetry`` on this grid and their action
+        permutations ``(G, A)``; None for "none" (the thesis' loss)."""
+        elements = group(self.config.sample_symmetry, *self.env.observation_shape[:2])
+        if len(elements) == 1:
+            return None
+        directions = self.env.action_directions
+        return elements, np.stack([action_permutation(g, directions) for g in elements])
+
+    def map_batch(self, key: jax.Array, batch: Minibatch) -> Minibatch:
+        """``batch`` with each transition's observation and action mapped by an element of
+        ``config.sample_symmetry`` drawn at random (``networks.map_samples``); the rest kept."""
+        elements, permutations = self.sample_maps
+        index = jax.random.randint(key, batch.action.shape[:1], 0, len(elements))
+        obs, action = map_samples(batch.obs, batch.action, index, elements, permutations)
+        return batch.replace(obs=obs, action=action)
 
     # ---------------------------------------------------------- preferences
     @property
@@ -546,10 +572,15 @@ class PPO:
         c = self.config
 
         def epoch(carry, key):
+            epoch_batch = batch
+            if self.sample_maps is not None:
+                # its own key, split only here: runs without it keep their random streams
+                key, map_key = jax.random.split(key)
+                epoch_batch = self.map_batch(map_key, batch)
             order = jax.random.permutation(key, c.batch_size)
             minibatches = jax.tree.map(
                 lambda x: x[order].reshape(c.num_minibatches, c.minibatch_size, *x.shape[1:]),
-                batch,
+                epoch_batch,
             )
             return jax.lax.scan(self.minibatch_step, carry, minibatches)
 
