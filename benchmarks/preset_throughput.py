@@ -1,9 +1,10 @@
 """Training throughput of the presets' networks: env steps/s of GPB PPO with the thesis' network,
 the ``aligned`` preset's, and ``aligned`` with its egocentric view folded 2 x 2 into the
 channels (``space_to_depth=2``), without the egocentric view, with two self-attention blocks
-over the grid's cells (``attention_layers=2``), or averaged over the grid's symmetries
-(``symmetry=flips``, 4 copies; ``symmetry=dihedral``, 8), each with its ratio to ``aligned`` in
-the same invocation, and XLA's FLOPs per training step.
+over the grid's cells (``attention_layers=2``), averaged over the grid's symmetries
+(``symmetry=flips``, 4 copies; ``symmetry=dihedral``, 8), or trained on transitions mapped by
+them (``sample_symmetry=dihedral``), each with its ratio to ``aligned`` in the same invocation,
+and XLA's FLOPs per training step.
 
 Usage: python benchmarks/preset_throughput.py [--env gather-2obj gather-3obj] [--updates 8]
            [--repeats 3] [--variants NAME ...]
@@ -12,7 +13,8 @@ Why: the egocentric view convolves a (2H - 1, 2W - 1) grid, so ``aligned`` train
 slower than the thesis' network; folding the view's cells into channels is lossless and
 divides the cells the trunk sees by four; attention costs the square of the cells it relates
 (the grid's own, 64 on gather-2obj and 100 on gather-3obj); the average over the symmetries
-runs the network on |G| copies of each grid. Each figure is the best of
+runs the network on |G| copies of each grid, the mapped transitions only map each grid once
+per epoch. Each figure is the best of
 ``--repeats`` timed calls of ``--updates`` updates, compilation excluded.
 """
 
@@ -31,6 +33,7 @@ VARIANTS = {
     "aligned, attention_layers=2": ("aligned", {"attention_layers": 2}),
     "aligned, symmetry=flips": ("aligned", {"symmetry": "flips"}),
     "aligned, symmetry=dihedral": ("aligned", {"symmetry": "dihedral"}),
+    "aligned, sample_symmetry=dihedral": ("aligned", {"sample_symmetry": "dihedral"}),
 }
 
 
