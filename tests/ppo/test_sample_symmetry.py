@@ -95,3 +95,8 @@ def test_flips_keep_a_rectangle_and_dihedral_needs_a_square():
 def test_sample_symmetry_refusals(overrides, match):
     with pytest.raises(ValueError, match=match):
         PPO.create(PPOConfig(**{**TINY, **overrides}))
+
+
+def test_without_it_a_vector_observation_has_no_maps():
+    """ "none" asks nothing of the observation: a vector one (no grid to map) trains as before."""
+    assert PPO.create(PPOConfig(**{**TINY, "env_id": "deep-sea-treasure-v0"})).sample_maps is None

@@ -40,6 +40,7 @@ from gpbppo.networks import (
     map_samples,
     update_observation_stats,
 )
+from gpbppo.networks.symmetry import NONE
 from gpbppo.ppo.config import FIXED, PPOConfig
 from gpbppo.ppo.losses import clipped_surrogate, gae, normalize, scalarize
 from gpbppo.ppo.state import Minibatch, Relabel, RewardStats, RunnerState, Transition
@@ -167,9 +168,9 @@ class PPO:
     def sample_maps(self) -> tuple[tuple, np.ndarray] | None:
         """The elements of ``config.sample_symmetry`` on this grid and their action
         permutations ``(G, A)``; None for "none" (the thesis' loss)."""
-        elements = group(self.config.sample_symmetry, *self.env.observation_shape[:2])
-        if len(elements) == 1:
+        if self.config.sample_symmetry == NONE:  # also for vector observations, which have none
             return None
+        elements = group(self.config.sample_symmetry, *self.env.observation_shape[:2])
         directions = self.env.action_directions
         return elements, np.stack([action_permutation(g, directions) for g in elements])
 
