@@ -520,12 +520,12 @@ def test_without_mujoco_the_environment_is_one_line(monkeypatch, tmp_path):
 
 
 def test_a_bug_still_shows_its_traceback_with_a_hint(monkeypatch):
-    import gpbppo.cli.evaluate as evaluate_module
+    import gpbppo.cli.optimum as optimum_module
 
     def broken(args):
         raise KeyError("a bug")
 
-    monkeypatch.setattr(evaluate_module, "cmd_optimum", broken)
+    monkeypatch.setattr(optimum_module, "cmd_optimum", broken)
     code, err = run_case(["optimum", "--episodes", "1"])
     assert code == 1 and "Traceback" in err and "KeyError" in err
     assert "internal error (a bug, not a bad input)" in err.strip().splitlines()[-1]

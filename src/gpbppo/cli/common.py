@@ -166,6 +166,13 @@ class HelpFormatter(argparse.HelpFormatter):
         return "\n".join(blocks)
 
 
+def percent(fraction: float | None, se: float | None = None) -> str:
+    """``fraction`` (± ``se``) as a percentage with one decimal; "-" for None."""
+    if fraction is None:
+        return "-"
+    return f"{100 * fraction:.1f}" + ("" if se is None else f" ± {100 * se:.1f}")
+
+
 def gathering_policy(path, command: str, symmetry: str | None = None):
     """``load_policy(path)`` for a command that needs a gathering environment, averaged over
     ``symmetry`` where given (``Policy.with_symmetry``)."""
@@ -212,6 +219,7 @@ __all__ = [
     "integer",
     "nonnegative_int",
     "number",
+    "percent",
     "port",
     "positive_int",
     "seed",

@@ -9,7 +9,16 @@ from __future__ import annotations
 
 import argparse
 
-from gpbppo.cli import alignment, eval_protocols, evaluate, explorer, reproduce, scale, train
+from gpbppo.cli import (
+    alignment,
+    eval_protocols,
+    evaluate,
+    explorer,
+    optimum,
+    reproduce,
+    scale,
+    train,
+)
 
 
 class Parser(argparse.ArgumentParser):
@@ -31,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     train.add_parsers(sub)  # quickstart, train
     evaluate.add_parsers(sub)  # evaluate, play
+    optimum.add_parser(sub)  # optimum
     eval_protocols.add_parser(sub)  # eval front | compare | granularity | ...
     alignment.add_parsers(sub)  # record, infer, align
     explorer.add_parser(sub)  # explore
