@@ -128,7 +128,7 @@ def instrumented(argv: list[str]) -> int:
         timing(PPO, "init", "init")
         timing(PPO, "run", "chunks")
         timing(training, "save_run_checkpoint", "writes")
-        timing(training, "_write_run_file", "writes")
+        timing(training, "write_run_file", "writes")
         return command(args)
 
     cli_train.cmd_train = cmd_train  # read when the parser is built, inside main

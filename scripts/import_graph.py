@@ -65,7 +65,7 @@ LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     (
         4,
         "checkpoints, trained policies, the training loop",
-        ("gpbppo.checkpoint", "gpbppo.policy", "gpbppo.training"),
+        ("gpbppo.checkpoint", "gpbppo.policy", "gpbppo.run_dir", "gpbppo.training"),
     ),
     (5, "evaluation", ("gpbppo.evaluation",)),
     (

@@ -4,7 +4,7 @@ the command line prints as one line and exits 2 on) whose message is one line na
 no other exception escapes, and nothing is allocated beyond the loaders' limits.
 
 Loaders: checkpoints (``load_policy``, ``training.load_run_config``), demonstrations
-(``load_demonstrations``), run.json (``training._read_run_file``), explorer fronts
+(``load_demonstrations``), run.json (``training.read_run_file``), explorer fronts
 (``explorer.app.load_front``) and JSON bodies (``bounded_io.parse_json``).
 ``test_report_counts`` prints how many inputs each loader was given.
 """
@@ -28,7 +28,7 @@ from gpbppo.checkpoint import META_KEY, list_checkpoints, read_checkpoint
 from gpbppo.policy import load_policy
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.factory import make_trainer
-from gpbppo.training import _read_run_file, _write_run_file, load_run_config, save_run_checkpoint
+from gpbppo.run_dir import load_run_config, read_run_file, save_run_checkpoint, write_run_file
 
 COUNTS: Counter = Counter()
 FUZZ = settings(
@@ -56,7 +56,7 @@ def originals(tmp_path_factory) -> dict[str, Path]:
     ppo = make_trainer(config)
     runner = ppo.init(jax.random.PRNGKey(0))
     save_run_checkpoint(root / "run", config, 0, runner, keep=1)
-    _write_run_file(root / "run", config, 0, 0)
+    write_run_file(root / "run", config, 0, 0)
     policy = load_policy(root / "run")
     demos = record_demonstrations(policy, [0.5, 0.5], 2, jax.random.PRNGKey(0))
     return {
@@ -109,7 +109,7 @@ def test_random_bytes(data, originals, tmp_path_factory):
     run.mkdir()
     (run / "run.json").write_bytes(data)
     refused_or_loaded(
-        lambda path: _read_run_file(path.parent), run / "run.json", "run.json: random bytes"
+        lambda path: read_run_file(path.parent), run / "run.json", "run.json: random bytes"
     )
 
 

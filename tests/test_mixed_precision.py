@@ -23,7 +23,7 @@ from gpbppo.networks import (
 from gpbppo.policy import load_policy
 from gpbppo.ppo import PPO, PPOConfig
 from gpbppo.ppo.config import PRECISIONS
-from gpbppo.training import run_meta
+from gpbppo.run_dir import run_meta
 
 # bf16 keeps 8 bits of mantissa: each operand is rounded by up to 2^-9 relative, and a
 # product of two rounded operands, summed in fp32, lands within ~1% of the fp32 result

@@ -172,7 +172,7 @@ def test_resume_falls_back_past_a_corrupt_newest_checkpoint(reference, tmp_path)
 def test_resume_refuses_a_checkpoint_of_another_run(reference, tmp_path):
     import shutil
 
-    from gpbppo.training import RunDirError
+    from gpbppo.run_dir import RunDirError
 
     copy = tmp_path / "mixed"
     shutil.copytree(reference, copy)
@@ -189,7 +189,7 @@ def test_resume_refuses_a_checkpoint_of_another_run(reference, tmp_path):
 def test_a_new_run_of_another_config_is_refused_unless_forced(reference, tmp_path):
     import shutil
 
-    from gpbppo.training import RunDirError
+    from gpbppo.run_dir import RunDirError
 
     copy = tmp_path / "taken"
     shutil.copytree(reference, copy)

@@ -1,11 +1,6 @@
 """Host-side training loop: jitted chunks of updates with a progress bar, a metrics file
-(JSONL, one line per update) and checkpoints between chunks, in a run directory::
-
-    runs/NAME/
-      run.json              config, seed, env id, package version, the step reached
-      metrics.jsonl         {"update", "step", "charts/episodic_return", "losses/...", ...}
-      checkpoints/step_*.npz  the full RunnerState (newest ``keep`` kept)
-      .lock                 flock held (with the trainer's PID) while a process trains it
+(JSONL, one line per update) and checkpoints between chunks, in a run directory (its files:
+``gpbppo.run_dir``).
 
 A run directory holds one run: a second trainer is refused while the first holds the lock,
 a new run of another config or seed is refused where one exists (``force`` replaces it), a
@@ -17,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import shutil
 import time
 from collections import deque
 from collections.abc import Callable
@@ -29,33 +23,38 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from gpbppo import compilation_cache
-from gpbppo._version import __version__
-from gpbppo.bounded_io import read_json
 from gpbppo.checkpoint import (
     CHECKPOINT_DIR,
     MAX_CHECKPOINT_BYTES,
     CheckpointError,
     check_named,
-    checkpoint_name,
-    list_checkpoints,
-    prune_checkpoints,
     read_latest_checkpoint,
     require_finite,
-    save_checkpoint,
     unflatten_named,
 )
-from gpbppo.files import atomic_write_bytes, atomic_write_text, clean_stale_temporaries, run_lock
+from gpbppo.files import atomic_write_bytes, clean_stale_temporaries, run_lock
 from gpbppo.policy import Policy, config_from_header, load_policy, policy_from_params
 from gpbppo.ppo.config import PPOConfig
 from gpbppo.ppo.factory import make_trainer
 from gpbppo.ppo.state import LATER_FIELDS, RunnerState, later_field_defaults
 from gpbppo.ppo.train import PPO
-
-RUN_FILE = "run.json"
-MAX_RUN_FILE_BYTES = 1 << 20
-METRICS_FILE = "metrics.jsonl"
-# what a run writes into its directory, cleared when a new run replaces it (``force``)
-TRACKER_DIRS = ("tensorboard", "wandb")
+from gpbppo.run_dir import (
+    METRICS_FILE,
+    RUN_FILE,
+    RunDirError,
+    claim_run_dir,
+    header_seed,
+    load_run_config,
+    read_run_file,
+    recorded_keep_every,
+    run_meta,
+    run_path,
+    same_config,
+    same_run,
+    save_run_checkpoint,
+    truncate_metrics,
+    write_run_file,
+)
 
 # An in-training evaluation: ``evaluate(policy, seed) -> {"eval/...": value}``, called with
 # the policy of the current parameters and the run's seed plus the updates done (so that each
@@ -89,34 +88,6 @@ def _metric_rows(metrics: dict, first_update: int, batch_size: int) -> list[dict
     return rows
 
 
-def run_meta(config: PPOConfig, seed: int, update: int) -> dict:
-    return {
-        "config": config.to_dict(),
-        "env_id": config.env_id,
-        "seed": seed,
-        "update": update,
-        "step": update * config.batch_size,
-        "gpbppo_version": __version__,
-    }
-
-
-def save_run_checkpoint(
-    run_dir: Path,
-    config: PPOConfig,
-    seed: int,
-    runner: RunnerState,
-    keep: int,
-    keep_every: int = 0,
-) -> Path:
-    """Write ``runner``'s checkpoint, then keep the ``keep`` newest and, with ``keep_every``,
-    one per ``keep_every`` steps (``checkpoint.prune_checkpoints``)."""
-    update = int(runner.update)
-    path = Path(run_dir) / "checkpoints" / checkpoint_name(update * config.batch_size)
-    save_checkpoint(path, runner, run_meta(config, seed, update))
-    prune_checkpoints(run_dir, keep, keep_every)
-    return path
-
-
 class TrainingDiverged(RuntimeError):
     """A loss or parameter became NaN or infinite; the last good checkpoint is kept."""
 
@@ -141,105 +112,6 @@ def _check_finite(runner: RunnerState, rows: list[dict]) -> None:
         )
 
 
-class RunDirError(ValueError):
-    """A run directory that holds another run, or a resume that does not match its run."""
-
-
-def _read_run_file(run_dir: Path) -> dict | None:
-    """``run.json`` of ``run_dir`` (None if absent); ``RunDirError`` if unreadable."""
-    path = Path(run_dir) / RUN_FILE
-    if not path.exists():
-        return None
-    try:  # bounded: a run.json is a few KB; a deep or huge one is refused, not recursed into
-        meta = read_json(path, "run file", MAX_RUN_FILE_BYTES)
-        if not isinstance(meta, dict):
-            raise ValueError("not a JSON object")
-        return meta
-    except ValueError as err:
-        raise RunDirError(f"{path} cannot be read ({err})") from err
-
-
-def _same_run(meta: dict, config: PPOConfig, seed: int) -> bool:
-    try:
-        return PPOConfig.from_dict(meta["config"]) == config and int(meta["seed"]) == seed
-    except (KeyError, TypeError, ValueError):
-        return False
-
-
-def _same_config(a: dict, b: dict) -> bool:
-    """Whether two headers (``run.json``, a checkpoint's) record one config and environment;
-    compared as ``PPOConfig``s, so fields added since with their defaults do not differ."""
-    try:
-        same = PPOConfig.from_dict(a["config"]) == PPOConfig.from_dict(b["config"])
-    except (KeyError, TypeError, ValueError):
-        return False
-    return same and a.get("env_id") == b.get("env_id")
-
-
-def claim_run_dir(run_dir: str | Path, config: PPOConfig, seed: int, force: bool = False) -> None:
-    """Make ``run_dir`` ready for a new run of ``config`` at ``seed``: clear what an earlier
-    run left there (``run.json``, metrics, checkpoints, tracker logs).
-
-    Refused (``RunDirError``, one line naming ``--resume`` and ``--force``) if it holds another
-    run: a ``run.json`` of another config or seed, or checkpoints without one. The same run
-    started again is allowed (it starts from scratch). ``force`` replaces any run. Call it
-    holding the directory's ``run_lock``, before trackers open their logs in it."""
-    run_dir = Path(run_dir)
-    held = [run_dir / RUN_FILE, run_dir / METRICS_FILE, *list_checkpoints(run_dir)]
-    if not any(path.exists() for path in held):
-        return  # nothing of a run here (a new or already cleared directory): nothing to clear
-    if not force:
-        try:
-            meta = _read_run_file(run_dir)
-        except RunDirError as err:
-            raise RunDirError(f"{err}; pass --force to replace that run") from None
-        if meta is None and list_checkpoints(run_dir):
-            raise RunDirError(
-                f"{run_dir} holds checkpoints of an earlier run; continue it with "
-                f"`gpbppo train --resume {run_dir}`, or pass --force to replace it"
-            )
-        if meta is not None and not _same_run(meta, config, seed):
-            raise RunDirError(
-                f"{run_dir} already holds a run of {meta.get('env_id', '?')} (seed "
-                f"{meta.get('seed', '?')}) with another config or seed; continue it with "
-                f"`gpbppo train --resume {run_dir}`, or pass --force to replace it"
-            )
-    for path in held:
-        path.unlink(missing_ok=True)
-    for name in TRACKER_DIRS:
-        shutil.rmtree(run_dir / name, ignore_errors=True)
-
-
-def _write_run_file(
-    run_dir: Path, config: PPOConfig, seed: int, update: int, keep_every: int = 0
-) -> None:
-    """``run.json``: ``run_meta`` and, when the run keeps milestone checkpoints, ``keep_every``
-    (what a resumed run keeps doing unless told otherwise)."""
-    meta = run_meta(config, seed, update)
-    if keep_every:
-        meta["keep_every"] = keep_every
-    atomic_write_text(run_dir / RUN_FILE, json.dumps(meta, indent=2))
-
-
-def _recorded_keep_every(run_dir: Path) -> int:
-    """The ``keep_every`` a run's ``run.json`` records (0 where none: it kept no milestones)."""
-    value = (_read_run_file(run_dir) or {}).get("keep_every", 0)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise RunDirError(f"{run_dir / RUN_FILE}: keep_every must be an integer >= 0")
-    return value
-
-
-def _header_seed(file: Path, meta: dict) -> int:
-    """The seed a checkpoint's header records; ``CheckpointError`` if it has none."""
-    seed = meta.get("seed")
-    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**32:
-        raise CheckpointError(
-            f"{file} has no valid seed in its header (expected an integer in [0, 2^32), "
-            f"got {seed!r})"
-        )
-    return seed
-
-
 def _restore(run_dir: Path, ppo: PPO) -> tuple[RunnerState, int]:
     """The runner state of the newest good checkpoint of ``run_dir`` and its seed; refused
     if its config or environment is not the one ``run.json`` records.
@@ -258,7 +130,7 @@ def _restore(run_dir: Path, ppo: PPO) -> tuple[RunnerState, int]:
 
     def restore(file: Path, meta: dict, arrays) -> tuple[dict, RunnerState]:
         config_from_header(file, meta)
-        _header_seed(file, meta)
+        header_seed(file, meta)
         missing = {f"state/{name}": None for name in LATER_FIELDS if f"state/{name}" not in arrays}
         check_named(abstract, arrays, "state", missing)  # shapes and sizes, before reading
         defaults = later_field_defaults(ppo.init(jax.random.PRNGKey(0)), {}) if missing else {}
@@ -267,49 +139,14 @@ def _restore(run_dir: Path, ppo: PPO) -> tuple[RunnerState, int]:
         return meta, runner
 
     file, (meta, runner) = read_latest_checkpoint(run_dir, restore)
-    recorded = _read_run_file(run_dir)
-    if recorded is not None and not _same_config(recorded, meta):
+    recorded = read_run_file(run_dir)
+    if recorded is not None and not same_config(recorded, meta):
         raise RunDirError(
             f"{file} is not a checkpoint of the run in {run_dir / RUN_FILE} (its config or "
             f"environment differ: {meta.get('env_id')} against {recorded.get('env_id')}); "
             "refusing to resume a mixed run directory"
         )
     return jax.tree.map(jnp.asarray, runner), meta["seed"]
-
-
-def _truncate_metrics(path: Path, update: int) -> None:
-    """Keep the metric lines of updates ``<= update`` (the ones the checkpoint contains)."""
-    if not path.exists():
-        return
-    kept = []
-    for line in path.read_text().splitlines():
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            break  # a line cut by a kill: everything after it is newer than the checkpoint
-        if row.get("update", 0) <= update:
-            kept.append(line + "\n")
-    atomic_write_bytes(path, "".join(kept).encode())
-
-
-def load_run_config(run_dir: str | Path) -> PPOConfig:
-    """The config a run directory was started with (from its newest good checkpoint)."""
-    # the header alone: type-checked and validated (config_from_header), no array read
-    return read_latest_checkpoint(_run_path(run_dir), _config_of)[1]
-
-
-def _config_of(file: Path, meta: dict, arrays) -> PPOConfig:
-    config = config_from_header(file, meta)
-    _header_seed(file, meta)
-    return config
-
-
-def _run_path(out: str | Path) -> Path:
-    """``out`` as a run directory; an empty name (which would mean the current directory) is
-    refused."""
-    if not str(out).strip():
-        raise ValueError("the run directory is empty; name one (e.g. runs/NAME)")
-    return Path(out)
 
 
 def train(
@@ -349,7 +186,7 @@ def train(
         raise ValueError(f"eval_every={eval_every} needs an evaluate function (and must be >= 0)")
     if not eval_every:
         evaluate = None  # eval_every 0: never
-    run_dir = _run_path(out) if out is not None else None
+    run_dir = run_path(out) if out is not None else None
     if resume and run_dir is None:
         raise ValueError("resume needs the run directory (out)")
     if not resume and config is None:
@@ -368,7 +205,7 @@ def train(
         if resume:
             config = load_run_config(run_dir)
             if keep_every is None:
-                keep_every = _recorded_keep_every(run_dir)
+                keep_every = recorded_keep_every(run_dir)
         elif run_dir is not None:
             claim_run_dir(run_dir, config, seed, force)
         return _train(
@@ -405,11 +242,11 @@ def _train(
     ppo = make_trainer(config)
     if resume:
         runner, seed = _restore(run_dir, ppo)
-        _truncate_metrics(run_dir / METRICS_FILE, int(runner.update))
+        truncate_metrics(run_dir / METRICS_FILE, int(runner.update))
     else:
         runner = ppo.init(jax.random.PRNGKey(seed))
         if run_dir is not None:
-            _write_run_file(run_dir, config, seed, 0, keep_every)
+            write_run_file(run_dir, config, seed, 0, keep_every)
             atomic_write_bytes(run_dir / METRICS_FILE, b"")
             # resumable from the start, and a learning curve's first point
             save_run_checkpoint(run_dir, config, seed, runner, keep, keep_every)
@@ -457,7 +294,7 @@ def _train(
                     if chunks % checkpoint_every == 0 or done_updates == total:
                         save_run_checkpoint(run_dir, config, seed, runner, keep, keep_every)
                         # run.json's step follows the newest checkpoint
-                        _write_run_file(run_dir, config, seed, done_updates, keep_every)
+                        write_run_file(run_dir, config, seed, done_updates, keep_every)
                 bar.update(n * config.batch_size)
                 bar.set_postfix(
                     ret=f"{np.mean(recent):.2f}", sps=f"{rows[-1]['charts/SPS']:.0f}", refresh=False
@@ -529,7 +366,7 @@ def _train_stacked(
     compilation_cache.enable()  # before the first compile (GPBPPO_COMPILATION_CACHE=0: off)
     with contextlib.ExitStack() as locks:
         for out in outs:  # each run directory held for the whole program, as `train` holds it
-            locks.enter_context(run_lock(_run_path(out)))
+            locks.enter_context(run_lock(run_path(out)))
         return _train_stacked_locked(configs, keys, seeds, outs, chunk_updates, keep, progress)
 
 
@@ -549,14 +386,14 @@ def _resume_stacked(
     resumable = (
         all(meta is not None for meta in metas)
         and len(updates) == 1
-        and all(_same_run(m, c, s) for m, c, s in zip(metas, configs, seeds, strict=True))
+        and all(same_run(m, c, s) for m, c, s in zip(metas, configs, seeds, strict=True))
     )
     if not resumable:
         return ppo.init_many(keys, [c.preference for c in configs]), 0
     runners = [_restore(Path(out), ppo)[0] for out in outs]
     update = int(runners[0].update)
     for out in outs:
-        _truncate_metrics(Path(out) / METRICS_FILE, update)
+        truncate_metrics(Path(out) / METRICS_FILE, update)
     return jax.tree.map(lambda *leaves: jnp.stack(leaves), *runners), update
 
 
@@ -609,7 +446,7 @@ def _train_stacked_locked(
                     save_run_checkpoint(run_dir, configs[i], seeds[i], runner, keep)
                     # as `_train`'s: a run of a stack is a run directory like any other, which
                     # `train --resume` continues and run.json describes
-                    _write_run_file(run_dir, configs[i], seeds[i], done + n)
+                    write_run_file(run_dir, configs[i], seeds[i], done + n)
                 done += n
                 bar.update(n * ppo.config.batch_size * len(outs))
     return [load_policy(out) for out in outs]

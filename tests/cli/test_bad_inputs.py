@@ -25,7 +25,7 @@ from gpbppo.checkpoint import META_KEY, list_checkpoints, read_checkpoint
 from gpbppo.cli import main
 from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.factory import make_trainer
-from gpbppo.training import _write_run_file, save_run_checkpoint
+from gpbppo.run_dir import save_run_checkpoint, write_run_file
 
 # conftest's tiny network, shorter: these runs only need to exist
 TINY_NET = {**TINY, "total_steps": 512, "num_epochs": 1}
@@ -37,7 +37,7 @@ def untrained_run(out: Path, env_id: str = "gather-2obj", seed: int = 0, prefere
     config = PPOConfig(env_id=env_id, preference=preference, **TINY_NET)
     runner = make_trainer(config).init(jax.random.PRNGKey(seed))
     save_run_checkpoint(out, config, seed, runner, keep=1)
-    _write_run_file(out, config, seed, 0)
+    write_run_file(out, config, seed, 0)
     return out
 
 

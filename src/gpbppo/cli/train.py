@@ -45,7 +45,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from gpbppo.files import run_lock
     from gpbppo.ppo.config import PPOConfig
     from gpbppo.preferences import format_preference, parse_preference
-    from gpbppo.training import claim_run_dir, load_run_config, train
+    from gpbppo.run_dir import claim_run_dir, load_run_config
+    from gpbppo.training import train
 
     if args.resume is not None:
         run = _run_dir(args.resume, "--resume")
