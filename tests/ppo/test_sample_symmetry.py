@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 from conftest import TINY
 
+from gpbppo.envs.gathering import GatheringSpec
+from gpbppo.envs.registry import make
 from gpbppo.networks import action_permutation, group, map_samples
+from gpbppo.networks.symmetry import largest_symmetry
 from gpbppo.ppo import PPO, PPOConfig
 
 
@@ -100,3 +103,40 @@ def test_sample_symmetry_refusals(overrides, match):
 def test_without_it_a_vector_observation_has_no_maps():
     """ "none" asks nothing of the observation: a vector one (no grid to map) trains as before."""
     assert PPO.create(PPOConfig(**{**TINY, "env_id": "deep-sea-treasure-v0"})).sample_maps is None
+
+
+@pytest.mark.parametrize(
+    ("size", "walls", "expected"),
+    [
+        ((4, 4), None, "dihedral"),
+        ((4, 6), None, "flips"),  # a quarter turn makes a rectangle another shape
+        ((4, 4), ("#..#", "....", "....", "#..#"), "dihedral"),
+        ((4, 6), ("#....#", "......", "......", "#....#"), "flips"),
+        ((4, 4), ("##..", "....", "....", "...."), "none"),  # no mirroring keeps it
+    ],
+)
+def test_the_largest_group_a_layout_keeps(size, walls, expected):
+    height, width = size
+    spec = GatheringSpec(
+        height=height,
+        width=width,
+        num_objectives=2,
+        items_per_objective=1,
+        max_steps=10,
+        walls=walls,
+    )
+    assert largest_symmetry(*make(spec)) == expected
+
+
+@pytest.mark.parametrize(
+    ("env_id", "expected", "elements"),
+    [("gather-2obj", "dihedral", 8), ("deep-sea-treasure-v0", "none", None)],
+)
+def test_auto_trains_on_the_largest_group(env_id, expected, elements):
+    """ "auto" is what a preset can name for every layout: the open square maps by all eight
+    symmetries, a vector observation by none (where "flips" would be refused)."""
+    ppo = PPO.create(PPOConfig(**{**TINY, "env_id": env_id, "sample_symmetry": "auto"}))
+    assert ppo.config.sample_symmetry == "auto"  # the config (and run.json) keep what was asked
+    assert ppo.sample_symmetry == expected
+    maps = ppo.sample_maps
+    assert (maps is None) if elements is None else len(maps[0]) == elements

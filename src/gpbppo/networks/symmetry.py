@@ -41,6 +41,7 @@ from gpbppo.choices import check_choice
 
 NONE, FLIPS, DIHEDRAL = "none", "flips", "dihedral"
 SYMMETRIES = (NONE, FLIPS, DIHEDRAL)
+AUTO = "auto"  # the largest of SYMMETRIES an environment keeps (``largest_symmetry``)
 
 
 def check_symmetry(symmetry: str, name: str = "symmetry") -> str:
@@ -135,28 +136,58 @@ def invariant_layout(walls: np.ndarray, symmetry: str) -> bool:
     )
 
 
-def check_symmetric_env(symmetry: str, env, env_params=None, name: str = "symmetry") -> None:
-    """``ValueError`` unless ``symmetry`` can map ``env``'s states: a grid observation ``(H, W,
-    C)`` with ``env.action_directions``, square for "dihedral", and walls (``env_params.walls``,
-    where given) that every element maps onto themselves. ``name``: the option, for the
-    message."""
+def symmetry_refusal(symmetry: str, env, env_params=None) -> str | None:
+    """Why ``symmetry`` cannot map ``env``'s states, or None where it can: it needs a grid
+    observation ``(H, W, C)`` with ``env.action_directions``, a square one for "dihedral", and
+    walls (``env_params.walls``, where given) that every element maps onto themselves."""
     if symmetry == NONE:
-        return
+        return None
     shape = tuple(env.observation_shape)
     directions = getattr(env, "action_directions", None)
     if len(shape) == 1 or directions is None:
-        raise ValueError(
-            f"{name}={symmetry!r} maps a grid and its actions' directions (the gathering grids); "
-            f"this environment observes {shape}"
-            + ("" if len(shape) == 1 else " without action directions")
+        return (
+            f"maps a grid and its actions' directions (the gathering grids); this environment "
+            f"observes {shape}" + ("" if len(shape) == 1 else " without action directions")
         )
-    group(symmetry, *shape[:2])  # 'dihedral' needs a square grid
+    if symmetry == DIHEDRAL and shape[0] != shape[1]:
+        return (
+            f"turns the grid a quarter, which needs a square grid; this one is {shape[0]} x "
+            f"{shape[1]} (use 'flips')"
+        )
     walls = getattr(env_params, "walls", None)
     if walls is not None and not invariant_layout(walls, symmetry):
-        raise ValueError(
-            f"{name}={symmetry!r}: this layout's walls are not mapped onto themselves by every "
-            "element, so its dynamics are not symmetric"
+        return (
+            "this layout's walls are not mapped onto themselves by every element, so its "
+            "dynamics are not symmetric"
         )
+    return None
+
+
+def check_symmetric_env(symmetry: str, env, env_params=None, name: str = "symmetry") -> None:
+    """``ValueError`` unless ``symmetry`` can map ``env``'s states (``symmetry_refusal``).
+    ``name``: the option, for the message."""
+    reason = symmetry_refusal(symmetry, env, env_params)
+    if reason is not None:
+        raise ValueError(f"{name}={symmetry!r} {reason}")
+
+
+def largest_symmetry(env, env_params=None) -> str:
+    """The largest group of ``SYMMETRIES`` that maps ``env``'s states: "dihedral" on an open
+    square grid, "flips" on a rectangle or where the walls keep only the mirrorings, "none"
+    elsewhere (vector observations, walls no mirroring keeps)."""
+    for symmetry in (DIHEDRAL, FLIPS):
+        if symmetry_refusal(symmetry, env, env_params) is None:
+            return symmetry
+    return NONE
+
+
+def resolve_symmetry(symmetry: str, env, env_params=None, name: str = "symmetry") -> str:
+    """The group ``symmetry`` names on ``env``: ``largest_symmetry`` for "auto", else
+    ``symmetry`` itself once ``check_symmetric_env`` has passed it."""
+    if symmetry == AUTO:
+        return largest_symmetry(env, env_params)
+    check_symmetric_env(symmetry, env, env_params, name)
+    return symmetry
 
 
 def map_samples(

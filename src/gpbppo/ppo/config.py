@@ -9,6 +9,7 @@ from gpbppo.choices import check_choice
 from gpbppo.envs.registry import ROLLOUTS, portable_env_id, resolve_env_id
 from gpbppo.mixed_precision import PRECISIONS, check_precision
 from gpbppo.networks import check_preference_input, check_symmetry
+from gpbppo.networks.symmetry import AUTO, SYMMETRIES
 from gpbppo.preferences import validate_preference, validate_sampling
 
 VALUE_LOSSES = ("vector", "scalar")
@@ -112,8 +113,11 @@ class PPOConfig:
     advantage and value targets kept (a symmetry maps a layout's returns onto themselves), its
     old log-probability too: the clipped ratio pi(g a | g s) / pi_old(a | s) is then the
     importance ratio of the mapped transition, whose behaviour policy is the old one mapped, and
-    the trust region pulls the policy towards equivariance. Data augmentation at no extra network passes, unlike ``symmetry``'s average.
-    "none": the thesis' loss."""
+    the trust region pulls the policy towards equivariance. Data augmentation at no extra
+    network passes, unlike ``symmetry``'s average. "auto": the largest group the environment
+    keeps (dihedral on an open square, flips on a rectangle, none where its walls or its
+    vector observations keep neither), so that one preset serves every layout. "none": the
+    thesis' loss."""
     observe_time: bool = False
     """Gathering grids: observe the time to go as one more input plane and treat the horizon as
     terminal (no bootstrap). The thesis does neither, which makes its objective an infinite-
@@ -266,7 +270,7 @@ class PPOConfig:
                 f"layer's channels, conv_features[-1] = {self.conv_features[-1]}"
             )
         check_symmetry(self.symmetry, "config.symmetry")
-        check_symmetry(self.sample_symmetry, "config.sample_symmetry")
+        check_choice(self.sample_symmetry, SYMMETRIES + (AUTO,), "config.sample_symmetry")
         check_precision(self.precision, name="config.precision")
         if self.relabel_preferences and self.preference is not None:
             raise ValueError(

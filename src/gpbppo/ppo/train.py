@@ -33,14 +33,13 @@ from gpbppo.networks import (
     MLPActorCritic,
     action_distribution,
     action_permutation,
-    check_symmetric_env,
     group,
     init_params,
     make_network,
     map_samples,
     update_observation_stats,
 )
-from gpbppo.networks.symmetry import NONE
+from gpbppo.networks.symmetry import NONE, resolve_symmetry
 from gpbppo.ppo.config import FIXED, PPOConfig
 from gpbppo.ppo.losses import clipped_surrogate, gae, normalize, scalarize
 from gpbppo.ppo.state import Minibatch, Relabel, RewardStats, RunnerState, Transition
@@ -123,9 +122,7 @@ class PPO:
     def __post_init__(self):
         self.config.validate(self.env.num_objectives)
         check_rollout_memory(self.config, self.env.observation_shape)
-        check_symmetric_env(
-            self.config.sample_symmetry, self.env, self.env_params, "sample_symmetry"
-        )
+        self.sample_symmetry  # noqa: B018 -- refuses a group the environment does not keep
 
     @classmethod
     def create(cls, config: PPOConfig) -> PPO:
@@ -165,18 +162,26 @@ class PPO:
 
     # ------------------------------------------------------ sample symmetry
     @cached_property
+    def sample_symmetry(self) -> str:
+        """The group ``config.sample_symmetry`` names on this environment ("auto" resolved by
+        ``networks.symmetry.largest_symmetry``); ``ValueError`` for one it does not keep."""
+        return resolve_symmetry(
+            self.config.sample_symmetry, self.env, self.env_params, "sample_symmetry"
+        )
+
+    @cached_property
     def sample_maps(self) -> tuple[tuple, np.ndarray] | None:
-        """The elements of ``config.sample_symmetry`` on this grid and their action
-        permutations ``(G, A)``; None for "none" (the thesis' loss)."""
-        if self.config.sample_symmetry == NONE:  # also for vector observations, which have none
+        """The elements of ``sample_symmetry`` on this grid and their action permutations
+        ``(G, A)``; None for "none" (the thesis' loss)."""
+        if self.sample_symmetry == NONE:  # also for vector observations, which have none
             return None
-        elements = group(self.config.sample_symmetry, *self.env.observation_shape[:2])
+        elements = group(self.sample_symmetry, *self.env.observation_shape[:2])
         directions = self.env.action_directions
         return elements, np.stack([action_permutation(g, directions) for g in elements])
 
     def map_batch(self, key: jax.Array, batch: Minibatch) -> Minibatch:
         """``batch`` with each transition's observation and action mapped by an element of
-        ``config.sample_symmetry`` drawn at random (``networks.map_samples``); the rest kept."""
+        ``sample_symmetry`` drawn at random (``networks.map_samples``); the rest kept."""
         elements, permutations = self.sample_maps
         index = jax.random.randint(key, batch.action.shape[:1], 0, len(elements))
         obs, action = map_samples(batch.obs, batch.action, index, elements, permutations)
