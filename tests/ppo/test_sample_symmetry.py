@@ -112,6 +112,7 @@ def test_without_it_a_vector_observation_has_no_maps():
         ((4, 6), None, "flips"),  # a quarter turn makes a rectangle another shape
         ((4, 4), ("#..#", "....", "....", "#..#"), "dihedral"),
         ((4, 6), ("#....#", "......", "......", "#....#"), "flips"),
+        ((4, 4), ("....", "#..#", "#..#", "...."), "flips"),  # a transpose moves these walls
         ((4, 4), ("##..", "....", "....", "...."), "none"),  # no mirroring keeps it
     ],
 )
