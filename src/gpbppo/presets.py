@@ -42,16 +42,21 @@ PRESETS: dict[str, Preset] = {
     ALIGNED: Preset(
         ALIGNED,
         # docs/results/ablation (gather-2obj, 1e6 steps, 3 seeds each, 95% t intervals over
-        # seeds, Holm over the study's fourteen comparisons): with time observed and lr 1e-3,
+        # seeds, Holm over the study's comparisons): with time observed and lr 1e-3,
         # the item-value plane reached 90.2 +- 0.4% of the paired optimum against the thesis'
         # planes' 86.5 +- 6.6%; the grid seen from the agent on top of it 95.7 +- 0.7% (worst
         # preference 94.8 +- 0.5% against 89.0 +- 0.2%); masking the actions that leave the
         # agent in place on top of that 96.3 +- 0.1% (worst preference 95.6 +- 0.3%, +0.8
         # points, p 0.07); gamma 0.98 on top of that lifts the corners but not the worst
         # preference (-0.4); the item planes scaled by w on top of that (preference_input
-        # scaled: an objective of weight 0 not seen) 97.1 +- 0.2% (+0.8 points, p 0.0006; the
+        # scaled: an objective of weight 0 not seen) 97.1 +- 0.2% (+0.8 points, p 0.001; the
         # corners 98.5-98.6% against 96.9-97.0%, 3.0 worthless items there against 4.2-4.3)
-        # at the same worst preference (95.5 +- 0.1%, -0.1 [-0.3, +0.1]), so it moved in. The
+        # at the same worst preference (95.5 +- 0.1%, -0.1 [-0.3, +0.1]), so it moved in;
+        # training on every transition mapped by a random symmetry of the grid on top of that
+        # (sample_symmetry dihedral, 0.96x the training speed) lifts the worst preference to
+        # 95.9 +- 0.3% (+0.5 [+0.2, +0.7], p 0.06, above the scaled arm on every seed) at the
+        # same mean (-0.1 [-1.0, +0.8]), so it moved in as "auto" (the largest group a layout's
+        # walls keep: dihedral on the open squares, none where no mirroring keeps them). The
         # time-to-go plane removes the greedy policy's endless loops (without time a
         # deterministic no-op is absorbing) and lifts the return at 1e6 steps; lr 1e-3 is the
         # rate every arm of that study trained with. The egocentric view makes training 3.2x
@@ -66,12 +71,15 @@ PRESETS: dict[str, Preset] = {
             "egocentric": True,
             "mask_no_ops": True,
             "learning_rate": 1e-3,
+            "sample_symmetry": "auto",
         },
         "the project's, for the gathering grids: the thesis' with the time-to-go plane and "
         "the horizon terminal (observe_time), a plane of each cell's item value w . items and "
         "each objective's item plane scaled by its weight (preference_input scaled), the grid "
         "seen from the agent (egocentric), the actions that leave the agent in place masked "
-        "(mask_no_ops) and lr 1e-3, the best measured arms of docs/results/ablation",
+        "(mask_no_ops), each transition also learned mapped by a random symmetry of the grid "
+        "the layout keeps (sample_symmetry auto) and lr 1e-3, the best measured arms of "
+        "docs/results/ablation",
     ),
     "mujoco": Preset(
         "mujoco",

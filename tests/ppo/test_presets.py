@@ -89,6 +89,7 @@ def test_the_aligned_preset_is_the_thesis_with_the_ablations_best_arms():
         "egocentric": True,
         "mask_no_ops": True,
         "learning_rate": 1e-3,
+        "sample_symmetry": "auto",
     }
     assert config.validate(2).preset == ALIGNED
 
@@ -126,7 +127,8 @@ def test_train_without_a_preset_records_the_aligned_one(tmp_path, capsys):
         config["preference_input"],
         config["egocentric"],
         config["mask_no_ops"],
-    ) == (ALIGNED, True, "scaled", True, True)
+        config["sample_symmetry"],
+    ) == (ALIGNED, True, "scaled", True, True, "auto")
     # a flag given still wins over the preset's value
     out = tmp_path / "thesis-lr"
     assert main(["train", "--lr", "3e-4", "--out", str(out), *tiny]) == 0
