@@ -8,8 +8,9 @@ tested exactly in test_preference_input.py). With the no-op mask a random policy
 1.2 at every preference; a trainer that does not learn (no gradient applied, wrong advantages,
 rewards lost between the rollout and the update) stays near it. (That the policy follows the
 preference is the ablation's measure, docs/results/ablation: at this budget it barely does
-yet.) After 50k steps the policy returns about 4 at both extremes and at the balanced preference (seeds 0-2: 3.83-4.09,
-2026-12-24; 3.85-4.12 without the mapped transitions), two thirds of the optimum's 6.0 and 5.6.
+yet.) After 50k steps the policy returns about 4 at both extremes and at the balanced
+preference (seeds 0-2: 3.83-4.09, 2026-12-24; 3.85-4.12 without the mapped transitions), two
+thirds of the optimum's 6.0 and 5.6.
 
 The thesis' own config learns far more slowly per step (1.22-1.29 after 300k steps, against
 0.6 for a random policy); that run, five minutes on 2 cores, is kept as a slow test.
