@@ -59,7 +59,9 @@ PRESETS: dict[str, Preset] = {
         # walls keep: dihedral on the open squares, none where no mirroring keeps them). The
         # time-to-go plane removes the greedy policy's endless loops (without time a
         # deterministic no-op is absorbing) and lifts the return at 1e6 steps; lr 1e-3 is the
-        # rate every arm of that study trained with. The egocentric view makes training 3.2x
+        # rate every arm of that study trained with; the entropy bonus stays the thesis' 0.01
+        # (trained without it, one seed, the policy was neither sharper nor better:
+        # docs/results/ablation/greedy.md). The egocentric view makes training 3.2x
         # slower on gather-2obj and 5.7x on gather-3obj (a (2H - 1, 2W - 1) grid through the
         # trunk, benchmarks/preset_throughput.py); folding it 2 x 2 into channels
         # (space_to_depth) wins back 2.1-2.7x but costs about a point of the optimum at 1e6
