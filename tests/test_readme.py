@@ -3,7 +3,11 @@ acting on the environment as the policy sees it, evaluation against the optimum,
 inference and alignment that follow it."""
 
 import os
+from functools import partial
 from pathlib import Path
+
+import gpbppo
+from gpbppo.alignment.align import Front
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -14,6 +18,12 @@ SMALLER = {
     "num_episodes=1000": "num_episodes=20",
     "num_episodes=10": "num_episodes=3",
 }
+
+
+# ... and the budgets of what the example leaves to a default: the episodes ``align`` plays per
+# alignment (500) and per preference of the max-min rule's front (100 at each of 101
+# preferences, most of the test's time when it kept them: 83 of its 195 s on 2 loaded cores)
+ALIGN_EPISODES, FRONT_EPISODES = 20, 4
 
 
 def python_blocks(section: str) -> list[str]:
@@ -29,8 +39,18 @@ def test_the_python_api_example_runs(tmp_path, monkeypatch):
         assert printed in code, printed
         code = code.replace(printed, smaller)
     monkeypatch.chdir(tmp_path)  # its run directory, runs/demo, goes under the test's folder
+    measured = []
+    measure = Front.measure.__func__
+
+    def smaller_front(cls, policy, episodes, key, step=None):
+        measured.append(episodes)
+        return measure(cls, policy, FRONT_EPISODES, key, step)
+
+    monkeypatch.setattr(Front, "measure", classmethod(smaller_front))
+    monkeypatch.setattr(gpbppo, "align", partial(gpbppo.align, episodes=ALIGN_EPISODES))
     namespace: dict = {}
     exec(compile(code, str(README), "exec"), namespace)  # noqa: S102 - the README's own code
+    assert len(measured) == 1  # the max-min rule measured the policy's front, once
     assert (tmp_path / "runs" / "demo" / "run.json").is_file()
     assert namespace["policy"].config.preset == "aligned"
     assert namespace["estimate"].preference.shape == (2,)
