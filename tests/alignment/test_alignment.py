@@ -333,6 +333,8 @@ def test_single_preference_alignment_with_maxmin(reader2):
     result = align(reader2, experts, "maxmin", episodes=10, front=front)
     assert result.kind == "single"
     np.testing.assert_allclose(result.preferences, combine(experts, "maxmin", front))
+    with pytest.raises(ValueError, match="front_episodes must be >= 1"):
+        align(reader2, experts, "maxmin", episodes=10, front_episodes=0)
 
 
 def test_load_experts_with_demonstrations(reader2, tmp_path):

@@ -380,6 +380,13 @@ def test_record_infer_align(trained, tmp_path, capsys):
     saved = json.loads(out.read_text())
     assert [a["rule"] for a in saved["alignments"]] == ["mean", "maxmin"]
     assert saved["alignments"][0]["experts"][1]["inferred"] is True
+    # the command is the API's align at the same seed and budgets: the same front, the same result
+    from gpbppo.alignment.align import align, load_experts
+    from gpbppo.policy import load_policy
+
+    policy = load_policy(trained)
+    api = align(policy, load_experts(experts, policy), "maxmin", 4, 0, front_episodes=2)
+    assert api.to_dict() == saved["alignments"][1]
     # bad input: one line, exit 2
     experts.write_text(json.dumps({"experts": [{"name": "x", "preference": [0.5, 0.6]}]}))
     assert main(["align", str(trained), "--experts", str(experts)]) == 2

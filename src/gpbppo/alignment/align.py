@@ -267,21 +267,26 @@ def align(
     front: Front | None = None,
     lookahead: int = 1,
     rollouts: int = 5,
+    front_episodes: int = 100,
 ) -> Alignment:
     """Build the preference(s) the agent follows for ``experts`` and evaluate each expert's
     return over ``episodes`` episodes (all rules and the solo runs share the episode keys).
 
-    ``front`` is measured when ``rule == "maxmin"`` and none is given. Region alignments act
-    with ``lookahead`` steps of ``rollouts`` look-ahead rollouts (1: the current region's).
+    ``front`` is measured when ``rule == "maxmin"`` and none is given, over ``front_episodes``
+    episodes at each preference of the grid (``Front.measure`` with the key of ``seed + 1``, as
+    ``gpbppo align --seed S --front-episodes F`` measures it). Region alignments
+    act with ``lookahead`` steps of ``rollouts`` look-ahead rollouts (1: the current region's).
     """
     check_choice(rule, RULES, "rule")
     if not experts:
         raise ValueError("align needs at least one expert")
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if front_episodes < 1:
+        raise ValueError(f"front_episodes must be >= 1, got {front_episodes}")
     key = jax.random.PRNGKey(seed)
     if rule == "maxmin" and front is None:
-        front = Front.measure(policy, 100, jax.random.fold_in(key, 1))
+        front = Front.measure(policy, front_episodes, jax.random.PRNGKey(seed + 1))
     kind = _kind(experts)
     horizon = int(policy.env_params.max_steps)
     everywhere = [e for e in experts if e.steps is None and e.region is None]

@@ -72,9 +72,7 @@ def cmd_infer(args: argparse.Namespace) -> int:
 
 
 def cmd_align(args: argparse.Namespace) -> int:
-    import jax
-
-    from gpbppo.alignment.align import RULES, Front, align, describe_alignment, load_experts
+    from gpbppo.alignment.align import RULES, align, describe_alignment, load_experts
     from gpbppo.preferences import format_preference
 
     policy = gathering_policy(args.run, "gpbppo align")
@@ -86,20 +84,17 @@ def cmd_align(args: argparse.Namespace) -> int:
                 f"demonstrations (posterior std {format_preference(e.inferred['posterior_std'])})"
             )
     rules = RULES if args.rule == "both" else (args.rule,)
-    front = None
-    if "maxmin" in rules:
-        front = Front.measure(policy, args.front_episodes, jax.random.PRNGKey(args.seed + 1))
     results = []
-    for rule in rules:
+    for rule in rules:  # only maxmin measures a front: once, also under --rule both
         alignment = align(
             policy,
             experts,
             rule,
             args.episodes,
             args.seed,
-            front=front,
             lookahead=args.lookahead,
             rollouts=args.rollouts,
+            front_episodes=args.front_episodes,
         )
         results.append(alignment.to_dict())
         print("\n".join(describe_alignment(alignment)))
