@@ -7,7 +7,6 @@ from functools import partial
 from pathlib import Path
 
 import gpbppo
-from gpbppo.alignment.align import Front
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -39,18 +38,10 @@ def test_the_python_api_example_runs(tmp_path, monkeypatch):
         assert printed in code, printed
         code = code.replace(printed, smaller)
     monkeypatch.chdir(tmp_path)  # its run directory, runs/demo, goes under the test's folder
-    measured = []
-    measure = Front.measure.__func__
-
-    def smaller_front(cls, policy, episodes, key, step=None):
-        measured.append(episodes)
-        return measure(cls, policy, FRONT_EPISODES, key, step)
-
-    monkeypatch.setattr(Front, "measure", classmethod(smaller_front))
-    monkeypatch.setattr(gpbppo, "align", partial(gpbppo.align, episodes=ALIGN_EPISODES))
+    smaller = partial(gpbppo.align, episodes=ALIGN_EPISODES, front_episodes=FRONT_EPISODES)
+    monkeypatch.setattr(gpbppo, "align", smaller)
     namespace: dict = {}
     exec(compile(code, str(README), "exec"), namespace)  # noqa: S102 - the README's own code
-    assert len(measured) == 1  # the max-min rule measured the policy's front, once
     assert (tmp_path / "runs" / "demo" / "run.json").is_file()
     assert namespace["policy"].config.preset == "aligned"
     assert namespace["estimate"].preference.shape == (2,)

@@ -274,8 +274,8 @@ def align(
 
     ``front`` is measured when ``rule == "maxmin"`` and none is given, over ``front_episodes``
     episodes at each preference of the grid (``Front.measure`` with the key of ``seed + 1``, as
-    ``gpbppo align --seed S --front-episodes F`` measures it). Region alignments
-    act with ``lookahead`` steps of ``rollouts`` look-ahead rollouts (1: the current region's).
+    ``gpbppo align --seed S --front-episodes F`` measures it). Region alignments act with
+    ``lookahead`` steps of ``rollouts`` look-ahead rollouts (1: the current region's).
     """
     check_choice(rule, RULES, "rule")
     if not experts:
