@@ -211,6 +211,24 @@ def test_discounted_optimum_of_a_run_that_observed_time_is_its_own_objectives(tr
     assert "expected a number in (0, 1)" in capsys.readouterr().err
 
 
+def test_evaluate_with_rollout_improvement_never_returns_less_than_greedy(trained, capsys):
+    """``--rollout-improvement``: the greedy policy improved by one step of rollout plays the
+    same layouts as ``--greedy`` and no episode returns less, so neither does the mean; the
+    JSON and the table's title say how the episodes were played."""
+    prefs = ["--preference", "0.7,0.3", "--episodes", "8"]
+    assert main(["evaluate", str(trained), *prefs, "--greedy", "--json"]) == 0
+    greedy = json.loads(capsys.readouterr().out)
+    assert main(["evaluate", str(trained), *prefs, "--rollout-improvement", "--json"]) == 0
+    improved = json.loads(capsys.readouterr().out)
+    assert greedy["rollout_improvement"] is False and improved["rollout_improvement"] is True
+    (g,), (r,) = greedy["results"], improved["results"]
+    assert r["optimum_mean"] == g["optimum_mean"]  # the same layouts
+    assert r["return_mean"] >= g["return_mean"] - 1e-6
+    assert r["fraction_of_optimum"] <= 1 + 1e-6
+    assert main(["evaluate", str(trained), *prefs, "--rollout-improvement"]) == 0
+    assert "played by rollout improvement" in capsys.readouterr().out.splitlines()[0]
+
+
 def test_optimum_table_and_its_errors(capsys):
     args = ["optimum", "--preference", "0.5,0.5", "--preference", "0,1", "--episodes", "10"]
     assert main(args) == 0

@@ -66,6 +66,13 @@ def test_evaluate_writes_the_front_per_weight(host_run, tmp_path, capsys):
     assert "front per weight" in capsys.readouterr().out
     assert (host_run / "evaluation" / "front.csv").exists()
     assert (host_run / "evaluation" / "front.json").exists()
+    # the gathering grids' options are refused on these environments, in one line
+    for flag in ("--rollout-improvement", "--discounted-optimum"):
+        assert main(["evaluate", str(host_run), flag]) == 2
+        err = capsys.readouterr().err
+        errors = [line for line in err.splitlines() if "error:" in line]  # beside Gym's warnings
+        assert len(errors) == 1 and f"{flag} is defined for the gathering grids" in errors[0]
+        assert "Traceback" not in err
 
 
 def test_morl_baselines_and_gpbppo_evaluate_agree_by_default(host_run, capsys):

@@ -35,6 +35,7 @@ def evaluation_rows(
     greedy: bool,
     progress: bool,
     discounted: bool = False,
+    rollout_improvement: bool = False,
 ):
     """``evaluate(...).summary()`` with, per preference, the optimum of the very episodes
     played and the paired fraction of it reached (``evaluation.paired.paired_summary``), the
@@ -43,7 +44,8 @@ def evaluation_rows(
     none). ``discounted``: also the optimum of the thesis' objective at the policy's own
     gamma (docs/spec.md §5.4) and the fractions against it (``paired_summary``); for a policy
     that observed time, of the objective it learned instead: the discounted return within the
-    horizon (``horizon_terminal``)."""
+    horizon (``horizon_terminal``). ``rollout_improvement``: the episodes played by the
+    greedy policy improved by one step of rollout (``evaluation.planning``)."""
     import jax
 
     from gpbppo.evaluation.paired import evaluation_optimum, paired_summary
@@ -51,7 +53,15 @@ def evaluation_rows(
     from gpbppo.reference import ceiling, thesis_gpb
 
     key = jax.random.PRNGKey(seed)
-    results = evaluate(policy, prefs, episodes, key, greedy=greedy, progress=progress)
+    results = evaluate(
+        policy,
+        prefs,
+        episodes,
+        key,
+        greedy=greedy,
+        progress=progress,
+        rollout_improvement=rollout_improvement,
+    )
     rows = results.summary()
     optimum = evaluation_optimum(policy, results, key)
     own = None
@@ -143,10 +153,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"--symmetry maps a gathering grid; {policy.env_id} is not one")
     policy = policy.with_symmetry(args.symmetry)
     if not is_gathering(policy.env_id):
-        if args.discounted_optimum:
-            raise ValueError(
-                f"--discounted-optimum is defined for the gathering grids, not {policy.env_id}"
-            )
+        for flag, given in (
+            ("--discounted-optimum", args.discounted_optimum),
+            ("--rollout-improvement", args.rollout_improvement),
+        ):
+            if given:
+                raise ValueError(f"{flag} is defined for the gathering grids, not {policy.env_id}")
         return _evaluate_mo(args, policy)
     args.episodes = args.episodes or 1000
     k = policy.num_objectives
@@ -164,6 +176,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         args.greedy,
         progress=not args.json,
         discounted=args.discounted_optimum,
+        rollout_improvement=args.rollout_improvement,
     )
     if args.json:
         print(
@@ -173,6 +186,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                     "env_id": policy.env_id,
                     "seed": args.seed,
                     "greedy": args.greedy,
+                    "rollout_improvement": args.rollout_improvement,
                     "symmetry": policy.config.symmetry,
                     "results": rows,
                 },
@@ -182,7 +196,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         print(
             f"{policy.env_id}, {args.episodes} episodes per preference"
-            f"{' (greedy)' if args.greedy else ''}"
+            + (
+                " played by rollout improvement (each action: every action tried, then the "
+                "greedy policy simulated to the horizon)"
+                if args.rollout_improvement
+                else " (greedy)"
+                if args.greedy
+                else ""
+            )
             + (
                 f", averaged over the grid's symmetries ({policy.config.symmetry})"
                 if policy.config.symmetry != "none"  # also a run trained averaged
@@ -385,6 +406,14 @@ def add_parsers(sub) -> None:
         "does), its %% of the optimum and the policy's %% of it (gather-3obj: 0.4-2 s per "
         "episode; within the horizon, a gather-3obj layout may hold at most 16 items of "
         "positive value)",
+    )
+    e.add_argument(
+        "--rollout-improvement",
+        action="store_true",
+        help="gathering grids: before each action, try every action, follow it with the greedy "
+        "policy to the horizon (simulated in JAX) and take the best: one exact step of policy "
+        "improvement, never worse than --greedy on an episode, at about 8 x 24 times the "
+        "network passes on gather-2obj (docs/spec.md §5.5)",
     )
     add_symmetry_argument(e)
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")

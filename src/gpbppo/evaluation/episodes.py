@@ -6,7 +6,9 @@ demonstrations (``alignment.demos``) and the explorer's traces (``explorer.episo
 look-ahead rollouts of the region shift step through the same loop (``simulate``). A call says
 
 - who acts: an ``Actor`` (network and parameters, sampled or greedy; optionally a stack of
-  policies switched per step, as standard PPO in the time shift);
+  policies switched per step, as standard PPO in the time shift), or an actor that simulates
+  from the state before it acts (``planning.RolloutActor``); either is called as
+  ``actor(t, obs, preference, key, state, env, env_params) -> action``;
 - what preference the agent is given at step ``t`` in state ``s``: a preference source,
   ``Constant``, ``Schedule`` or the region shift's ``scenarios.Lookahead``;
 - what to record per step: a ``record(env, env_params, step) -> pytree`` function of a ``Step``,
@@ -64,7 +66,8 @@ class Actor:
     greedy: bool = static_field(default=False)
     policy_index: jax.Array | None = None
 
-    def __call__(self, t, obs, preference, key) -> jax.Array:
+    def __call__(self, t, obs, preference, key, state=None, env=None, env_params=None):
+        # the state and environment are for actors that simulate (``planning.RolloutActor``)
         params = self.params
         if self.policy_index is not None:
             params = jax.tree.map(lambda p: p[self.policy_index[t]], params)
@@ -180,7 +183,7 @@ def _scan(actor, env, env_params, preference, obs, state, keys, record):
         else:
             preference_key, action_key = None, step_key
         w = preference(t, state, previous, preference_key, actor, env, env_params)
-        action = actor(t, obs, w, action_key)
+        action = actor(t, obs, w, action_key, state, env, env_params)
         next_obs, next_state, reward, terminated, truncated = env.step(
             action_key, state, action, env_params
         )

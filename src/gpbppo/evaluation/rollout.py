@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 
 from gpbppo.evaluation.episodes import Actor, Constant, run_episodes
 from gpbppo.evaluation.optimum import evaluation_episode_keys
+from gpbppo.evaluation.planning import rollout_actor
 from gpbppo.policy import Policy
 from gpbppo.preferences import SIMPLEX_TOL, scalarize, validate_preference
 
@@ -124,6 +125,7 @@ def evaluate(
     batch_size: int = DEFAULT_BATCH_SIZE,
     progress: bool = False,
     first_index: int = 0,
+    rollout_improvement: bool = False,
 ) -> EpisodeResults:
     """Run ``num_episodes`` episodes at each preference ``(P, K)``; returns per-episode results.
 
@@ -133,7 +135,9 @@ def evaluate(
     ``fold_in(key, p * num_episodes + e)`` (``optimum.evaluation_episode_keys``, which also
     gives the optimum of these episodes): results do not depend on ``batch_size``.
     ``first_index``: the index of ``preferences[0]`` in a larger sweep split into blocks, so
-    that a block's episodes are that sweep's episodes.
+    that a block's episodes are that sweep's episodes. ``rollout_improvement``: each action
+    chosen by simulating every action followed by the greedy policy to the horizon
+    (``planning.RolloutActor``, about ``A T`` times the compute; ``greedy`` has no effect).
     """
     if not policy.env_kind.is_jax:
         raise ValueError(
@@ -155,7 +159,10 @@ def evaluate(
     keys = flat_keys[index].reshape(batches, size, *flat_keys.shape[1:])
     batch_prefs = jnp.asarray(prefs[index // num_episodes].reshape(batches, size, -1))
 
-    actor = Actor(policy.network, policy.params, greedy)
+    if rollout_improvement:
+        actor = rollout_actor(policy.network, policy.params, horizon)
+    else:
+        actor = Actor(policy.network, policy.params, greedy)
     sweep = partial(_sweep, actor, policy.env, policy.env_params, horizon=horizon)
     if progress:
         outputs = []
