@@ -412,7 +412,7 @@ def add_parsers(sub) -> None:
         action="store_true",
         help="gathering grids: before each action, try every action, follow it with the greedy "
         "policy to the horizon (simulated in JAX) and take the best: one exact step of policy "
-        "improvement, never worse than --greedy on an episode, at about 8 x 24 times the "
+        "improvement, never worse than --greedy on an episode, at about 8 x 12 times the "
         "network passes on gather-2obj (docs/spec.md §5.5)",
     )
     add_symmetry_argument(e)

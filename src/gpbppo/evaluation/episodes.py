@@ -3,7 +3,9 @@
 Every JAX episode loop of the library is a call of ``run_episodes``: evaluation
 (``rollout.evaluate``), the time- and region-shift scenarios (``scenarios``), recorded
 demonstrations (``alignment.demos``) and the explorer's traces (``explorer.episodes``). The
-look-ahead rollouts of the region shift step through the same loop (``simulate``). A call says
+look-ahead rollouts of the region shift step through the same loop (``simulate``); the greedy
+continuations of the rollout improvement (``planning``) step a loop of their own, whose length,
+the steps left to the horizon, is known only while the episode runs. A call says
 
 - who acts: an ``Actor`` (network and parameters, sampled or greedy; optionally a stack of
   policies switched per step, as standard PPO in the time shift), or an actor that simulates

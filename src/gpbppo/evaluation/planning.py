@@ -12,11 +12,10 @@ it plays returns at least what the greedy policy returns from the same layout. T
 the two is what one more step of policy iteration would win: how far PPO stopped from being
 greedy with respect to its own policy's values.
 
-Cost: ``A`` simulated rollouts of ``T - 1`` steps before each of the ``T`` steps, about
-``A T`` times the network passes of playing the policy (125 on ``gather-2obj``: 5 actions, 25
-steps). The rollouts run all ``T - 1`` steps and count only the steps before the horizon (one
-program for every step). Actions the network gives probability 0 (the no-op mask) are not
-tried. Discrete actions only.
+Cost: before step ``t``, ``A`` simulated rollouts of the ``T - 1 - t`` steps left, so about
+``A T / 2`` times the network passes of playing the policy (8 x 12 on ``gather-2obj``: 8
+actions, 25 steps). Every action is simulated (the batch keeps its shape); those the network
+gives probability 0 (the no-op mask) are then not chosen. Discrete actions only.
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from gpbppo.evaluation.episodes import Actor, Constant, simulate
+from gpbppo.evaluation.episodes import Actor
 from gpbppo.preferences import scalarize
 from gpbppo.struct import pytree_dataclass, static_field
 
@@ -33,11 +32,6 @@ MASKED_LOGIT = -1e8
 # returns that differ by less than this are a tie, kept for the base action (the grids'
 # returns are sums of at most a few dozen weights: rounding differences are ~1e-6)
 TIE = 1e-5
-
-
-def _reward(env, env_params, step):
-    """``simulate``'s record: each step's reward vector ``(K,)``."""
-    return step.reward
 
 
 @pytree_dataclass
@@ -58,17 +52,20 @@ class RolloutActor:
         dist_params, _ = self.base.network.apply(self.base.params, obs[None], preference[None])
         logits = dist_params[0]  # (A,)
         base_action = jnp.argmax(logits)
-        keys = jax.random.split(key, self.horizon - 1)
-        # step i of a rollout from step t is step t + 1 + i of the episode
-        before_horizon = jnp.arange(self.horizon - 1) < self.horizon - 1 - t
+
+        def greedy_step(_, carry):
+            obs, state, total = carry
+            action = self.base(t, obs, preference, key)
+            obs, state, reward, _, _ = env.step(key, state, action, env_params)
+            return obs, state, total + scalarize(reward, preference)
 
         def value(action):
-            _, next_state, reward, _, _ = env.step(key, state, action, env_params)
-            rewards = simulate(
-                self.base, env, env_params, Constant(preference), next_state, keys, _reward
-            )  # (T - 1, K)
-            later = jnp.where(before_horizon, scalarize(rewards, preference), 0.0).sum()
-            return scalarize(reward, preference) + later
+            obs, next_state, reward, _, _ = env.step(key, state, action, env_params)
+            # the greedy policy from step t + 1 to the horizon: T - 1 - t steps, a count that
+            # is the same for every episode of a batch (they step in lockstep), so the loop
+            # runs only those (half the passes of a fixed T - 1 on average)
+            start = (obs, next_state, scalarize(reward, preference))
+            return jax.lax.fori_loop(0, self.horizon - 1 - t, greedy_step, start)[2]
 
         values = jax.vmap(value)(jnp.arange(logits.shape[-1]))  # (A,)
         values = jnp.where(logits > MASKED_LOGIT, values, -jnp.inf)
