@@ -254,3 +254,26 @@ def test_a_curve_averaged_over_the_symmetries_is_another_curve(run, tmp_path, ca
     assert json.loads((averaged_out / "curve.json").read_text())["symmetry"] == "dihedral"
     assert [r["optimum_mean"] for r in averaged] == [r["optimum_mean"] for r in plain]
     assert [r["return_mean"] for r in averaged] != [r["return_mean"] for r in plain]
+
+
+def test_a_rollout_improvement_curve_is_evaluates_and_never_below_greedy(run, tmp_path, capsys):
+    """``--rollout-improvement``: every checkpoint plays its greedy policy improved by one step
+    of rollout on the same layouts, so no point of the curve is below the greedy curve's; its
+    last point is ``gpbppo evaluate --rollout-improvement``'s figure, and it is another curve
+    than the greedy one (refused in the same ``--out``)."""
+    args = ["eval", "curve", str(run), "--preference", "0.5,0.5", "--episodes", "3", "--greedy"]
+    greedy_out, improved_out = tmp_path / "greedy", tmp_path / "improved"
+    assert main([*args, "--out", str(greedy_out)]) == 0
+    assert main([*args, "--out", str(improved_out), "--rollout-improvement"]) == 0
+    greedy, improved = read_csv(greedy_out / "curve.csv"), read_csv(improved_out / "curve.csv")
+    assert json.loads((improved_out / "curve.json").read_text())["rollout_improvement"] is True
+    assert [r["optimum_mean"] for r in improved] == [r["optimum_mean"] for r in greedy]
+    gains = [b["return_mean"] - a["return_mean"] for a, b in zip(greedy, improved, strict=True)]
+    assert min(gains) >= -1e-6 and max(gains) > 1e-3
+    capsys.readouterr()
+    assert main([*args, "--out", str(greedy_out), "--rollout-improvement"]) == 2
+    assert "rollout_improvement differ" in capsys.readouterr().err
+    assert main(["evaluate", str(run), "--preference", "0.5,0.5", "--episodes", "3",
+                 "--rollout-improvement", "--json"]) == 0  # fmt: skip
+    evaluated = json.loads(capsys.readouterr().out)["results"][0]
+    assert improved[-1]["return_mean"] == pytest.approx(evaluated["return_mean"])

@@ -176,3 +176,30 @@ def test_region_shift_table(gpb2, tmp_path):
     assert rows[0]["distinct_preferences"] == 2
     assert 2 <= rows[1]["distinct_preferences"] <= 26
     assert {"region0_ratio", "region1_objective", "transitions"} <= set(rows[0])
+
+
+def test_compare_with_rollout_improvement_improves_every_methods_greedy_play(gpb2, tmp_path):
+    """``rollout_improvement``: every method plays its greedy policy improved by one step of
+    rollout (``evaluate(..., rollout_improvement=True)``'s episodes), never below its greedy
+    play on the same layouts; compare.json and the report say so."""
+    from gpbppo.evaluation.rollout import evaluate
+    from gpbppo.experiments.report import write_report
+
+    ppo = random_policy(seed=1, preference=SELECTED_PREFERENCES[2][0])
+    results = tmp_path / "results"
+    rows = protocols.compare(
+        gpb2, {ppo.config.preference: ppo}, results, episodes=2, rollout_improvement=True
+    )
+    prefs = np.asarray(SELECTED_PREFERENCES[2], np.float32)
+    key = jax.random.PRNGKey(0)
+    improved = evaluate(gpb2, prefs, 2, key, rollout_improvement=True).returns.mean(1)
+    greedy = evaluate(gpb2, prefs, 2, key, greedy=True).returns.mean(1)
+    gpb_rows = [r for r in rows if r["method"] == "gpb"]
+    np.testing.assert_allclose([r["return_mean"] for r in gpb_rows], improved, rtol=1e-6)
+    assert np.all(improved >= greedy - 1e-6) and np.any(improved > greedy + 1e-3)
+    ppo_row = next(r for r in rows if r["method"] == "ppo")
+    ppo_improved = evaluate(ppo, prefs[:1], 2, key, rollout_improvement=True).returns.mean()
+    assert ppo_row["return_mean"] == pytest.approx(float(ppo_improved), rel=1e-6)
+    assert read_json(results / "compare.json")["rollout_improvement"] is True
+    report = write_report(tmp_path, "t", "gather-2obj", []).read_text()
+    assert "improved by one step of rollout" in report and "(greedy)" not in report

@@ -24,6 +24,13 @@ MAX_INT = 2**31 - 1  # what JAX's int32 counters and shapes hold
 MAX_EPISODES = 100_000
 MAX_GRID_EPISODES = 10_000
 MAX_WEIGHTS = 10_000  # equally spaced weights (pymoo's Riesz energy is quadratic in them)
+# --rollout-improvement, on `evaluate` and the protocols that play a gathering grid's episodes
+ROLLOUT_IMPROVEMENT_HELP = (
+    "gathering grids: before each action, try every action, follow it with the greedy policy to "
+    "the horizon (simulated in JAX) and take the best: one exact step of policy improvement, "
+    "never worse than --greedy on an episode, at about 8 x 12 times the network passes on "
+    "gather-2obj (docs/spec.md §5.5)"
+)
 
 
 def _number(text: str) -> float:

@@ -17,6 +17,7 @@ from pathlib import Path
 from gpbppo.cli.common import (
     MAX_EPISODES,
     MAX_GRID_EPISODES,
+    ROLLOUT_IMPROVEMENT_HELP,
     add_symmetry_argument,
     episodes,
     gathering_policy,
@@ -83,6 +84,13 @@ CURVE_PREFERENCE = Argument(
     },
 )
 GREEDY = Argument(("--greedy",), {"action": "store_true", "help": "take the most likely action"})
+ROLLOUT_IMPROVEMENT = Argument(
+    ("--rollout-improvement",),
+    {
+        "action": "store_true",
+        "help": ROLLOUT_IMPROVEMENT_HELP,
+    },
+)
 COUNTS = Argument(
     ("--counts",),
     {
@@ -137,9 +145,16 @@ def run_compare(args: argparse.Namespace, load: Callable, out: Path) -> None:
         args.episodes,
         args.seed,
         greedy=args.greedy,
+        rollout_improvement=args.rollout_improvement,
     )
     print(
-        ("greedy actions; " if args.greedy else "")
+        (
+            "each method's greedy policy improved by one step of rollout; "
+            if args.rollout_improvement
+            else "greedy actions; "
+            if args.greedy
+            else ""
+        )
         + "optimum: the exact optimum of each method's own episodes (docs/spec.md §5.3); "
         "% of it: paired, ± its standard error"
     )
@@ -242,6 +257,7 @@ def run_curve(args: argparse.Namespace, load: Callable, out: Path) -> None:
         args.greedy,
         progress=True,
         symmetry=args.symmetry,
+        rollout_improvement=args.rollout_improvement,
     )
     print("paired % of the exact optimum of the same episodes at each checkpoint")
     for point in curve_summary(rows):
@@ -262,7 +278,7 @@ PROTOCOLS: dict[str, Protocol] = {
     "compare": Protocol(
         "GPB PPO vs standard PPO at the selected preferences",
         1000,
-        (RUN, PPO, GREEDY),
+        (RUN, PPO, GREEDY, ROLLOUT_IMPROVEMENT),
         run_compare,
     ),
     "granularity": Protocol(
@@ -280,7 +296,7 @@ PROTOCOLS: dict[str, Protocol] = {
     "curve": Protocol(
         "learning curve: the paired fraction of the optimum at each checkpoint a run kept",
         1000,
-        (RUN_DIR, CURVE_PREFERENCE, GREEDY),
+        (RUN_DIR, CURVE_PREFERENCE, GREEDY, ROLLOUT_IMPROVEMENT),
         run_curve,
     ),
     "infer": Protocol(

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from gpbppo.cli.common import (
     MAX_WEIGHTS,
+    ROLLOUT_IMPROVEMENT_HELP,
     add_symmetry_argument,
     episodes,
     finite_vector,
@@ -410,10 +411,7 @@ def add_parsers(sub) -> None:
     e.add_argument(
         "--rollout-improvement",
         action="store_true",
-        help="gathering grids: before each action, try every action, follow it with the greedy "
-        "policy to the horizon (simulated in JAX) and take the best: one exact step of policy "
-        "improvement, never worse than --greedy on an episode, at about 8 x 12 times the "
-        "network passes on gather-2obj (docs/spec.md §5.5)",
+        help=ROLLOUT_IMPROVEMENT_HELP,
     )
     add_symmetry_argument(e)
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")

@@ -45,6 +45,7 @@ def learning_curve(
     greedy: bool = False,
     progress: bool = False,
     symmetry: str | None = None,
+    rollout_improvement: bool = False,
 ) -> list[dict]:
     """Evaluate every checkpoint of ``run_dir`` (oldest first) on the same episodes, but for
     those a curve of the same run and settings already in ``out`` holds (module docstring).
@@ -60,6 +61,8 @@ def learning_curve(
         progress: a bar over the checkpoints.
         symmetry: evaluate each checkpoint averaged over the grid's symmetries
             (``Policy.with_symmetry``); None: the run's own network.
+        rollout_improvement: play each checkpoint's greedy policy improved by one step of
+            rollout (``evaluation.planning``; about ``A T`` times the compute of greedy play).
 
     Returns the rows of ``curve.csv``: per checkpoint and preference ``step``, ``checkpoint``,
     ``evaluate``'s ``summary`` (``preference``, ``return_mean``, ...) and ``paired_summary``
@@ -83,6 +86,7 @@ def learning_curve(
         "episodes": episodes,
         "seed": seed,
         "greedy": greedy,
+        "rollout_improvement": rollout_improvement,
         "symmetry": first.config.symmetry,
         "preferences": prefs.tolist(),
     }
@@ -94,7 +98,9 @@ def learning_curve(
         policy = load_policy(file).require_gathering(command).with_symmetry(symmetry)
         if policy.env_id != env_id:
             raise CheckpointError(f"{file} is of {policy.env_id}, the run's first of {env_id}")
-        results = evaluate(policy, prefs, episodes, key, greedy=greedy)
+        results = evaluate(
+            policy, prefs, episodes, key, greedy=greedy, rollout_improvement=rollout_improvement
+        )
         if optimum is None:  # the layouts', the same for every checkpoint
             optimum = evaluation_optimum(policy, results, key)
         step = checkpoint_step(file)
@@ -134,7 +140,7 @@ def run_fingerprint(run_dir: Path) -> str:
 
 
 # settings a curve.json may lack (written before they existed), at the value it was made with
-SETTING_DEFAULTS = {"symmetry": "none"}
+SETTING_DEFAULTS = {"symmetry": "none", "rollout_improvement": False}
 
 
 def _earlier_rows(out: Path, settings: dict) -> list[dict]:

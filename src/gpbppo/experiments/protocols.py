@@ -127,10 +127,13 @@ def compare(
     episodes: int = 1000,
     seed: int = 0,
     greedy: bool = False,
+    rollout_improvement: bool = False,
 ) -> list[dict]:
     """GPB PPO vs standard PPO at the selected preferences: mean ± std of the return, and the
     paired fraction of the exact optimum of each method's own episodes; actions sampled, or
-    every method's most likely action with ``greedy`` (recorded in compare.json).
+    every method's most likely action with ``greedy``, or every method's greedy policy improved
+    by one step of rollout with ``rollout_improvement`` (``evaluation.planning``; both recorded
+    in compare.json).
 
     ``baselines`` maps a preference tuple to the standard-PPO policy trained for it (optional).
     A standard-PPO run plays the episodes of index 0 (docs/spec.md §4.2), other layouts than
@@ -146,14 +149,15 @@ def compare(
     prefs = np.asarray(SELECTED_PREFERENCES[k], np.float32)
     key = jax.random.PRNGKey(seed)
     rows = []
-    gpb_results = evaluate(gpb, prefs, episodes, key, greedy=greedy)
+    play = dict(greedy=greedy, rollout_improvement=rollout_improvement)
+    gpb_results = evaluate(gpb, prefs, episodes, key, **play)
     gpb_paired = _paired(gpb, gpb_results, key)
     match = _by_preference(baselines)
     for i, w in enumerate(prefs):
         entries = [("gpb", gpb_results.returns[i], gpb_paired[i])]
         if _key(w) in match:
             ppo = match[_key(w)]
-            ppo_results = evaluate(ppo, w[None], episodes, key, greedy=greedy)
+            ppo_results = evaluate(ppo, w[None], episodes, key, **play)
             entries.append(("ppo", ppo_results.returns[0], _paired(ppo, ppo_results, key)[0]))
         bound = ceiling(gpb.env_id, w)
         for method, returns, paired in entries:
@@ -183,6 +187,7 @@ def compare(
             "episodes": episodes,
             "seed": seed,
             "greedy": greedy,
+            "rollout_improvement": rollout_improvement,
             "gpb_checkpoint": _source(gpb),
             "ppo_checkpoints": {str(list(p)): _source(pol) for p, pol in (baselines or {}).items()},
             "optimum": "the exact optimum of each method's own episodes (docs/spec.md §5.3); "

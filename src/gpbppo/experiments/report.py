@@ -131,11 +131,21 @@ def _front_section(results: Path, figures: Path, rel) -> list[str]:
 
 def _compare_section(results: Path, figures: Path, rel, env_id: str) -> list[str]:
     path = plots.plot_compare(results / "compare.csv", figures)
-    greedy = read_json(results / "compare.json").get("greedy", False)
+    settings = read_json(results / "compare.json")
+    if settings.get("rollout_improvement", False):
+        actions = [
+            "Actions: each method's greedy policy improved by one step of rollout (every action "
+            "tried, then the greedy policy simulated to the horizon; docs/spec.md §5.5).",
+            "",
+        ]
+    elif settings.get("greedy", False):
+        actions = ["Actions: the most likely one (greedy), for every method.", ""]
+    else:
+        actions = []
     return [
         "## GPB PPO vs standard PPO at the selected preferences (thesis Table 5.3 / 5.10)",
         "",
-        *(["Actions: the most likely one (greedy), for every method.", ""] if greedy else []),
+        *actions,
         *compare_table(results, env_id),
         "",
         f"![compare]({rel(path)})",
