@@ -163,6 +163,50 @@ def test_a_curve_grows_with_its_run_evaluating_only_new_checkpoints(run, tmp_pat
     assert grown[0]["preference"] == [1.0, 0.0]  # the kept rows read back as evaluated
 
 
+def test_a_curve_beside_its_training_run_survives_rotation_and_interruption(
+    run, tmp_path, monkeypatch
+):
+    """While the run trains on, a checkpoint listed when the curve began may be rotated out
+    before it is read: it is left out, with a warning naming it. An interrupted curve keeps
+    every checkpoint it evaluated (written after each) and, called again, evaluates the rest
+    only, to the same curve as one uninterrupted call."""
+    import gpbppo.experiments.curve as curve
+
+    evaluate, calls, events = curve.evaluate, [], {}
+
+    def training_beside(policy, *a, **k):
+        calls.append(1)
+        if len(calls) in events:
+            events[len(calls)]()
+        return evaluate(policy, *a, **k)
+
+    monkeypatch.setattr(curve, "evaluate", training_beside)
+    prefs = [[0.5, 0.5]]
+    copy = copy_of(run, tmp_path, MILESTONES)
+    newest = copy / "checkpoints" / checkpoint_name(MILESTONES[-1])
+    events[1] = newest.unlink  # the run saved on and rotated its newest checkpoint out
+    with pytest.warns(UserWarning, match=f"rotated out.*{newest.name}"):
+        rows = curve.learning_curve(copy, tmp_path / "rotated", prefs, 4, 3)
+    assert [r["step"] for r in rows] == MILESTONES[:-1]
+
+    def interrupt():
+        raise KeyboardInterrupt
+
+    calls.clear()
+    events.clear()
+    events[3] = interrupt  # stopped while evaluating the third checkpoint
+    out = tmp_path / "interrupted"
+    with pytest.raises(KeyboardInterrupt):
+        curve.learning_curve(run, out, prefs, 4, 3)
+    assert [int(r["step"]) for r in read_csv(out / "curve.csv")] == MILESTONES[:2]
+    events.clear()
+    calls.clear()
+    curve.learning_curve(run, out, prefs, 4, 3)
+    assert len(calls) == len(MILESTONES) - 2
+    curve.learning_curve(run, tmp_path / "whole", prefs, 4, 3)
+    assert (out / "curve.csv").read_text() == (tmp_path / "whole" / "curve.csv").read_text()
+
+
 def test_a_curve_of_other_settings_is_refused_not_overwritten(run, tmp_path, capsys):
     out = tmp_path / "curve"
     args = ["eval", "curve", str(run), "--preference", "1,0", "--seed", "3", "--out", str(out)]

@@ -14,14 +14,17 @@ preferences) and ``<out>/curve.png`` (``plots.plot_curve``).
 
 A curve grows with its run: called again with the same ``out`` on the same run (its config and
 seed) and the same settings, it evaluates only the checkpoints the curve lacks and keeps the
-points of those the run has since rotated out (``train --keep`` keeps the newest few). Any other
-curve already in ``out`` is refused, never overwritten.
+points of those the run has since rotated out (``train --keep`` keeps the newest few). It may
+run while the run trains: the files are written after every checkpoint (so an interrupted curve
+resumes where it stopped), and a checkpoint rotated out before it was read is left out with a
+warning. Any other curve already in ``out`` is refused, never overwritten.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from pathlib import Path
 
 import jax
@@ -93,9 +96,17 @@ def learning_curve(
     earlier = _earlier_rows(out, settings)
     evaluated = {row["step"] for row in earlier}
     todo = [file for file in files if checkpoint_step(file) not in evaluated]
-    optimum, rows = None, []
+    optimum, rows, rotated = None, list(earlier), []
     for file in tqdm(todo, desc="curve", unit="checkpoint", disable=not progress):
-        policy = load_policy(file).require_gathering(command).with_symmetry(symmetry)
+        try:
+            policy = load_policy(file).require_gathering(command).with_symmetry(symmetry)
+        except CheckpointError:
+            if file.exists():
+                raise
+            # the run, still training, rotated it out (``train --keep`` keeps the newest few;
+            # the milestones stay): what is gone is not part of the curve
+            rotated.append(file.name)
+            continue
         if policy.env_id != env_id:
             raise CheckpointError(f"{file} is of {policy.env_id}, the run's first of {env_id}")
         results = evaluate(
@@ -109,7 +120,26 @@ def learning_curve(
         ):
             paired.pop("preference", None)
             rows.append({"step": step, "checkpoint": file.name, **summary, **paired})
-    rows = sorted(earlier + rows, key=lambda row: row["step"])  # stable: preferences in order
+        rows.sort(key=lambda row: row["step"])  # stable: preferences in order
+        # after every checkpoint: an interrupted curve keeps what it evaluated, and resumes
+        _write_curve(out, run_dir, settings, rows)
+    if rotated:
+        warnings.warn(
+            f"{len(rotated)} checkpoint(s) rotated out by the run while the curve was "
+            f"evaluated, not in it: {', '.join(rotated)}",
+            stacklevel=2,
+        )
+    if not rows:
+        raise CheckpointError(f"every checkpoint of {run_dir} was rotated out while it was read")
+    _write_curve(out, run_dir, settings, rows)
+    from gpbppo.plots import plot_curve
+
+    plot_curve(out / "curve.csv", out)
+    return rows
+
+
+def _write_curve(out: Path, run_dir: Path, settings: dict, rows: list[dict]) -> None:
+    """``curve.csv`` and ``curve.json`` (each written atomically) for ``rows``."""
     write_csv(out / "curve.csv", rows)
     write_json(
         out / "curve.json",
@@ -124,10 +154,6 @@ def learning_curve(
             "by_step": curve_summary(rows),
         },
     )
-    from gpbppo.plots import plot_curve
-
-    plot_curve(out / "curve.csv", out)
-    return rows
 
 
 def run_fingerprint(run_dir: Path) -> str:
