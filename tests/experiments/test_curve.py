@@ -300,7 +300,9 @@ def test_a_curve_averaged_over_the_symmetries_is_another_curve(run, tmp_path, ca
     assert [r["return_mean"] for r in averaged] != [r["return_mean"] for r in plain]
 
 
-def test_a_rollout_improvement_curve_is_evaluates_and_never_below_greedy(run, tmp_path, capsys):
+def test_a_rollout_improvement_curve_matches_evaluate_and_is_never_below_greedy(
+    run, tmp_path, capsys
+):
     """``--rollout-improvement``: every checkpoint plays its greedy policy improved by one step
     of rollout on the same layouts, so no point of the curve is below the greedy curve's; its
     last point is ``gpbppo evaluate --rollout-improvement``'s figure, and it is another curve

@@ -85,11 +85,7 @@ CURVE_PREFERENCE = Argument(
 )
 GREEDY = Argument(("--greedy",), {"action": "store_true", "help": "take the most likely action"})
 ROLLOUT_IMPROVEMENT = Argument(
-    ("--rollout-improvement",),
-    {
-        "action": "store_true",
-        "help": ROLLOUT_IMPROVEMENT_HELP,
-    },
+    ("--rollout-improvement",), {"action": "store_true", "help": ROLLOUT_IMPROVEMENT_HELP}
 )
 COUNTS = Argument(
     ("--counts",),
