@@ -3,8 +3,8 @@ the ``aligned`` preset's, and ``aligned`` with its egocentric view folded 2 x 2 
 channels (``space_to_depth=2``), without the egocentric view, with two self-attention blocks
 over the grid's cells (``attention_layers=2``), averaged over the grid's symmetries
 (``symmetry=flips``, 4 copies; ``symmetry=dihedral``, 8), or trained on transitions mapped by
-them (``sample_symmetry=dihedral``), each with its ratio to ``aligned`` in the same invocation,
-and XLA's FLOPs per training step.
+them (``sample_symmetry=dihedral``), or with bf16 operands (``precision=bf16``), each with its
+ratio to ``aligned`` in the same invocation, and XLA's FLOPs per training step.
 
 Usage: python benchmarks/preset_throughput.py [--env gather-2obj gather-3obj] [--updates 8]
            [--repeats 3] [--variants NAME ...]
@@ -34,6 +34,7 @@ VARIANTS = {
     "aligned, symmetry=flips": ("aligned", {"symmetry": "flips"}),
     "aligned, symmetry=dihedral": ("aligned", {"symmetry": "dihedral"}),
     "aligned, sample_symmetry=dihedral": ("aligned", {"sample_symmetry": "dihedral"}),
+    "aligned, precision=bf16": ("aligned", {"precision": "bf16"}),
 }
 
 
