@@ -1,12 +1,13 @@
 """Training throughput under XLA:CPU's kernel choices: env steps/s of GPB PPO with the thesis'
 network and the ``aligned`` preset's, each compiled with XLA's own CPU kernels and with the
-dots, elementwise ops and reductions handed to YNNPACK (XNNPACK's successor, bundled with
-jaxlib: ``--xla_cpu_experimental_ynn_fusion_type=dot,eltwise,reduce``), the ratio of each to
-XLA's own in the same invocation, and how far the network's outputs move between them.
+dots handed to YNNPACK (XNNPACK's successor, bundled with jaxlib:
+``--xla_cpu_experimental_ynn_fusion_type=dot``; other libraries and fusion types by ``--sides``),
+the ratio of each to XLA's own in the same invocation, and how far the network's outputs move
+between them.
 
 Usage: python benchmarks/xla_cpu_kernels.py [--env gather-2obj gather-3obj]
            [--presets thesis aligned] [--updates 8] [--repeats 3] [--rounds 2]
-           [--sides xla ynn=dot,eltwise,reduce xnn=dot ...]
+           [--sides xla ynn=dot xnn=dot ...]
 
 Why: XLA reads its flags when the backend starts, so each flag set runs in a fresh child
 process; the children alternate for ``--rounds`` rounds and each figure is the best over
@@ -89,10 +90,11 @@ def main() -> None:
     parser.add_argument(
         "--sides",
         nargs="+",
-        default=[XLA, "ynn=dot,eltwise,reduce"],
+        default=[XLA, "ynn=dot"],
         help="the kernel choices to compare: 'xla' (XLA's own) or LIB=TYPES, a library's "
         "fusion types (--xla_cpu_experimental_LIB_fusion_type); the first is the base of the "
-        "ratios (default: xla ynn=dot,eltwise,reduce)",
+        "ratios (default: xla ynn=dot; YNNPACK's eltwise and reduce fusions fail on the "
+        "training program's layouts in jax 0.10.2)",
     )
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
