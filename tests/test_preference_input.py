@@ -12,6 +12,7 @@ import pytest
 
 from gpbppo.envs.registry import make
 from gpbppo.networks import (
+    direction_groups,
     egocentric_view,
     init_params,
     item_values,
@@ -271,6 +272,78 @@ def test_masked_network_never_samples_a_no_op_and_needs_a_gathering_grid():
         make_network(PPOConfig(env_id="deep-sea-treasure-v0", mask_no_ops=True), dst)
 
 
+def _direction_probabilities(network, variables, obs, w, env):
+    """``(4,)`` the probability of going each way: a direction's move and collect summed."""
+    probs = jax.nn.softmax(network.apply(variables, obs[None], w[None])[0][0])
+    groups = np.asarray(direction_groups(env.action_directions))
+    return np.array([float(probs[groups == d].sum()) for d in range(4)])
+
+
+@pytest.mark.parametrize("direction_logits", [True, False])
+def test_shared_direction_logits_leave_the_policy_blind_to_items_worth_nothing(direction_logits):
+    """At w = [1, 0, 0] with the item planes scaled, an item of objective 2 next to the agent
+    changes nothing the network sees but the no-op mask (its cell's move is masked, its collect
+    not). With one logit per direction the way the policy goes is then exactly the same; with
+    a logit per action it is not: the mask showed it the item."""
+    env, params = make("gather-3obj")
+    config = PPOConfig(
+        env_id="gather-3obj",
+        preference_input="scaled",
+        mask_no_ops=True,
+        direction_logits=direction_logits,
+        **SMALL,
+    )
+    network = make_network(config, env)
+    variables = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    first, _ = env.item_channels
+    w = jnp.array([1.0, 0.0, 0.0])
+    changed = []
+    for seed in range(8):
+        obs, state = env.reset(jax.random.PRNGKey(seed), params)
+        row, col = (int(v) for v in state.agent_pos)
+        before = _direction_probabilities(network, variables, obs, w, env)
+        for drow, dcol in env.action_directions[:4]:
+            r, c = row + drow, col + dcol
+            if not (0 <= r < obs.shape[0] and 0 <= c < obs.shape[1]):
+                continue
+            if obs[r, c, first:].sum() > 0 or obs[r, c, env.free_channel] == 0:
+                continue
+            hidden = obs.at[r, c, first + 1].set(1.0)  # worth w_2 = 0
+            after = _direction_probabilities(network, variables, hidden, w, env)
+            changed.append(np.abs(after - before).max())
+    assert len(changed) > 10
+    if direction_logits:  # the same logits; the softmax's sums differ only by rounding
+        assert max(changed) < 1e-6
+    else:
+        assert min(changed) > 1e-4
+
+
+def test_direction_logits_share_one_head_output_per_direction_and_need_the_mask():
+    env, params = make("gather-2obj")
+    np.testing.assert_array_equal(direction_groups(env.action_directions), [0, 1, 2, 3, 0, 1, 2, 3])
+    np.testing.assert_array_equal(direction_groups(((0, 1), (0, 0), (0, 0), (0, 1))), [0, 1, 2, 0])
+    config = PPOConfig(mask_no_ops=True, direction_logits=True, **SMALL)
+    network = make_network(config, env)
+    variables = init_params(network, jax.random.PRNGKey(0), env.observation_shape)
+    outputs = {leaf.shape for leaf in jax.tree.leaves(variables["params"])}
+    assert (config.head_features, 4) in outputs and (config.head_features, 8) not in outputs
+    obs, _ = env.reset(jax.random.PRNGKey(1), params)
+    logits, _ = network.apply(variables, obs[None], jnp.array([[0.5, 0.5]]))
+    masked = np.asarray(no_op_actions(obs, env.free_channel, env.agent_channel, env.item_channels))
+    assert logits.shape == (1, 8) and bool((~masked[:4] | ~masked[4:]).all())
+    kept = np.where(masked, np.nan, np.asarray(logits[0]))
+    ways = np.where(np.isnan(kept[:4]), kept[4:], kept[:4])
+    assert np.isfinite(ways).all()  # open grid, one kept action per direction
+    with pytest.raises(ValueError, match="direction_logits .* needs mask_no_ops"):
+        make_network(PPOConfig(direction_logits=True, **SMALL), env)
+    dst, _ = make("deep-sea-treasure-v0")
+    with pytest.raises(ValueError, match="needs"):
+        make_network(
+            PPOConfig(env_id="deep-sea-treasure-v0", mask_no_ops=True, direction_logits=True),
+            dst,
+        )
+
+
 @pytest.mark.parametrize(
     "field",
     [
@@ -282,6 +355,7 @@ def test_masked_network_never_samples_a_no_op_and_needs_a_gathering_grid():
         ("space_to_depth", 2),
         ("attention_layers", 1),
         ("symmetry", "flips"),
+        ("direction_logits", True, {"mask_no_ops": True}),
     ],
 )
 def test_each_input_trains_and_reloads(field, tmp_path):
@@ -290,8 +364,8 @@ def test_each_input_trains_and_reloads(field, tmp_path):
     from gpbppo.policy import load_policy
     from gpbppo.training import train
 
-    name, value = field
-    config = PPOConfig(**{**TINY, name: value, "total_steps": 512})
+    name, value, *needs = field
+    config = PPOConfig(**{**TINY, **(needs[0] if needs else {}), name: value, "total_steps": 512})
     policy = train(config, seed=0, out=tmp_path / "run", progress=False)
     loaded = load_policy(tmp_path / "run")
     assert getattr(loaded.network, name) == value

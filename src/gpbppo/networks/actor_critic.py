@@ -25,6 +25,7 @@ from gpbppo.networks.grid_inputs import (
     WEIGHTED,
     augment,
     check_preference_input,
+    direction_groups,
     egocentric_view,
     item_values,
     mask_logits,
@@ -77,6 +78,11 @@ class ActorCritic(nn.Module):
             (``no_op_actions``; needs ``free_channel``, ``agent_channel`` and
             ``item_channels``).
         free_channel: the observation's free plane (``GatheringEnv.free_channel``).
+        direction_logits: one logit per direction, shared by the actions that go that way
+            (``direction_groups``: a move and a collect), so the actor head has 4 outputs on
+            the gathering grids; needs ``mask_no_ops``, which leaves one of each pair, and
+            ``action_directions``. Without it the pair's two logits let the mask show the
+            policy the items its input hides.
         space_to_depth: ``b``: each ``b x b`` patch of the (re-centred) grid folded into the
             channels before the trunk (``grid_inputs.space_to_depth``), so the convolutions
             and the dense trunk see ``b * b`` times fewer cells; 1 (the thesis): none.
@@ -105,6 +111,7 @@ class ActorCritic(nn.Module):
     agent_channel: int | None = None
     mask_no_ops: bool = False
     free_channel: int | None = None
+    direction_logits: bool = False
     space_to_depth: int = 1
     attention_layers: int = 0
     attention_heads: int = 4
@@ -153,9 +160,17 @@ class ActorCritic(nn.Module):
         ortho = nn.initializers.orthogonal
         x = dense(self.trunk_features, ortho(np.sqrt(2)), self.precision)(x)
         x = nn.relu(modulate(x, w, "film_trunk") if film else x)
+        groups = None
+        if self.direction_logits:
+            if self.action_directions is None or not self.mask_no_ops:
+                raise ValueError("direction_logits needs mask_no_ops and the actions' directions")
+            groups = direction_groups(self.action_directions)
+        num_logits = self.num_actions if groups is None else int(groups.max()) + 1
         logits, values = heads(
-            x, w, self.num_actions, self.num_objectives, self.head_features, self.precision
+            x, w, num_logits, self.num_objectives, self.head_features, self.precision
         )
+        if groups is not None:  # each action reads its direction's logit
+            logits = logits[..., groups]
         logits = logits.reshape(*batch_shape, self.num_actions)
         values = values.reshape(*batch_shape, self.num_objectives)
         if len(elements) > 1:
@@ -353,6 +368,17 @@ def make_network(config: PPOConfig, env, env_params=None) -> ActorCritic | MLPAc
             "mask_no_ops needs the gathering grids' observation (free, agent and item planes); "
             f"this environment observes {tuple(env.observation_shape)}"
         )
+    if config.direction_logits and not config.mask_no_ops:
+        raise ValueError(
+            "direction_logits shares one logit between a direction's move and collect: it "
+            "needs mask_no_ops, which leaves one of the two (without the mask half of each "
+            "direction's probability would go to an action that goes nowhere)"
+        )
+    if config.direction_logits and getattr(env, "action_directions", None) is None:
+        raise ValueError(
+            "direction_logits needs actions with directions (the gathering grids); this "
+            f"environment has {env.num_actions} actions without"
+        )
     if config.film and len(env.observation_shape) == 1:
         raise ValueError(
             "film modulates the grid network's convolutions; this environment observes "
@@ -401,6 +427,7 @@ def make_network(config: PPOConfig, env, env_params=None) -> ActorCritic | MLPAc
         agent_channel=getattr(env, "agent_channel", None),
         mask_no_ops=config.mask_no_ops,
         free_channel=getattr(env, "free_channel", None),
+        direction_logits=config.direction_logits,
         space_to_depth=config.space_to_depth,
         attention_layers=config.attention_layers,
         attention_heads=config.attention_heads,

@@ -1,8 +1,8 @@
 """What the grid network sees (docs/spec.md §3.6): the thesis' preference planes, the ways the
 preference can also enter (``PREFERENCE_INPUTS``: a plane of item values, item planes scaled by
 ``w``; FiLM by ``w``, on top of any of them, is a layer, ``layers.modulate``), the grid
-re-centred on the agent, its cells folded into channels, and the actions that would leave the
-agent in place.
+re-centred on the agent, its cells folded into channels, the actions that would leave the
+agent in place, and the actions that go the same way.
 
 Every function is a fixed transform of the observation ``obs (..., H, W, C)`` (no parameters),
 so it is tested against the environment directly (tests/test_preference_input.py).
@@ -181,6 +181,25 @@ def no_op_actions(
     has_item = jnp.stack([neighbour(item, dr, dc) for dr, dc in offsets], -1)
     is_free = jnp.stack([neighbour(free, dr, dc) for dr, dc in offsets], -1)
     return jnp.concatenate([~is_free | has_item, ~has_item], -1)
+
+
+def direction_groups(action_directions: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """``(A,)`` int: the logit each action reads when the actions that go the same way share
+    one (``ActorCritic.direction_logits``), numbered in order of first appearance; an action
+    without a direction, ``(0, 0)``, keeps a logit of its own. The gathering grids' 8 actions
+    (moves 0-3, collects 4-7 towards the same directions) give ``[0, 1, 2, 3, 0, 1, 2, 3]``.
+
+    Why: with ``mask_no_ops`` exactly one of a direction's move and collect moves the agent
+    (the collect where an item is, the move elsewhere), so the pair needs one logit. With two,
+    the mask shows the policy which neighbours hold an item even where its input hides them
+    (``preference_input`` "scaled" at a weight of 0), and a policy whose collect logits run
+    higher than its move logits walks into items worth nothing that it cannot see."""
+    groups: dict[tuple, int] = {}
+    index = []
+    for i, (drow, dcol) in enumerate(action_directions):
+        key = (int(drow), int(dcol)) if (drow, dcol) != (0, 0) else ("own", i)
+        index.append(groups.setdefault(key, len(groups)))
+    return np.asarray(index, np.int32)
 
 
 def mask_logits(logits: jax.Array, masked: jax.Array) -> jax.Array:

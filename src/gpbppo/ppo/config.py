@@ -131,6 +131,12 @@ class PPOConfig:
     the border or an item; a collect towards a cell without an item) get probability 0, read
     from the observation (``networks.no_op_actions``). No optimal plan takes one, so the
     optimum is unchanged. The thesis samples all 8 actions."""
+    direction_logits: bool = False
+    """Gathering grids, with ``mask_no_ops``: one logit per direction, shared by its move and
+    its collect (the mask leaves the one that moves the agent), so the actor head has 4 outputs
+    (``networks.direction_groups``). With a logit each, the mask shows the policy which
+    neighbours hold an item, including those its input hides (``preference_input`` "scaled"
+    at a weight of 0), and the policy walks into items worth nothing. The thesis: 8 logits."""
     space_to_depth: int = 1
     """Grid observations: fold each b x b patch of cells (of the egocentric view where that is
     on) into the channels before the conv trunk (``networks.space_to_depth``): a lossless
