@@ -13,8 +13,12 @@ run above its move logits walks into it. At each corner preference, on ``gpbppo 
   count for the same layouts (``optimum_of_episodes``: of the shortest paths, the fewest);
 - the steps to the last valued item, the policy's and the optimal plan's;
 - *drawn*: of the steps that collect a 0-weight item, the share at which the policy, shown the
-  same observation without that item (so only the mask differs), would go another way. A policy
-  whose choice of direction cannot see the item (``direction_logits``) has 0.
+  same observation without that item (so only the mask differs), would go another way;
+- *turned away*: of the steps that move into an empty cell, the share at which it would go
+  another way were a 0-weight item there.
+
+A policy whose choice of direction cannot see such an item (``direction_logits``) has 0 for
+both.
 
 Why a script, not a command: a diagnostic of one option of the gathering grids' network, used
 to choose the preset (docs/results/ablation/hidden-items.md), as ``scripts/route_excess.py`` is.
@@ -43,25 +47,34 @@ def steps_seen(env, env_params, step):
     return step.observation, step.action, step.reward
 
 
-def drawn_by_mask(network, params, env, obs, actions, rewards, preference) -> tuple[int, float]:
-    """Of the steps that collect an item worth nothing at ``preference (K,)`` (``obs (N, H, W,
-    C)``, ``actions (N,)``, ``rewards (N, K)``), how many there are and the share at which the
-    greedy policy, given the same observation with that item taken out, goes another way."""
-    worthless = (rewards @ np.asarray(preference) == 0) & (rewards.sum(-1) > 0)
-    hits = np.flatnonzero(worthless)
-    if not len(hits):
-        return 0, float("nan")
+def turned_away(network, params, env, obs, actions, steps, preference, hidden_objective) -> float:
+    """The share of ``steps`` (indices into ``obs (N, H, W, C)``, ``actions (N,)``) at which the
+    greedy policy at ``preference (K,)``, shown the same observation with the cell it entered
+    toggled (its item taken out; or, where it was empty, an item of ``hidden_objective`` put
+    in), goes another way. Where ``preference`` gives the toggled item no weight, and the item
+    planes are scaled by it, the toggle changes only the no-op mask. NaN for no steps."""
+    if not len(steps):
+        return float("nan")
     groups = direction_groups(env.action_directions)
     directions = np.asarray(env.action_directions)
-    agent = np.argwhere(obs[hits, :, :, env.agent_channel] > 0)[:, 1:]
-    target = agent + directions[actions[hits]]
+    agent = np.argwhere(obs[steps, :, :, env.agent_channel] > 0)[:, 1:]
+    row, col = (agent + directions[actions[steps]]).T
     first, stop = env.item_channels
-    without = obs[hits].copy()
-    without[np.arange(len(hits)), target[:, 0], target[:, 1], first:stop] = 0.0
-    w = jnp.broadcast_to(jnp.asarray(preference, jnp.float32), (len(hits), len(preference)))
-    logits, _ = network.apply(params, jnp.asarray(without), w)
+    toggled = obs[steps].copy()
+    cells = toggled[np.arange(len(steps)), row, col]  # (n, C)
+    empty = cells[:, first:stop].sum(-1) == 0
+    cells[:, first:stop] = 0.0
+    cells[empty, first + hidden_objective] = 1.0
+    toggled[np.arange(len(steps)), row, col] = cells
+    w = jnp.broadcast_to(jnp.asarray(preference, jnp.float32), (len(steps), len(preference)))
+    logits, _ = network.apply(params, jnp.asarray(toggled), w)
     chosen = np.asarray(jnp.argmax(logits, -1))
-    return len(hits), float((groups[chosen] != groups[actions[hits]]).mean())
+    return float((groups[chosen] != groups[actions[steps]]).mean())
+
+
+def _share(share: float, count: int) -> str:
+    """A share of ``count`` steps ± its binomial standard error."""
+    return f"{share:.2f} ± {np.sqrt(share * (1 - share) / max(count, 1)):.2f} (of {count})"
 
 
 def main() -> None:
@@ -74,7 +87,7 @@ def main() -> None:
     args = parser.parse_args()
     header = (
         "| model | corner | 0-weight on the way (optimal plans) | steps to the last valued "
-        "(optimal plans) | 0-weight collected | drawn by the mask |"
+        "(optimal plans) | 0-weight collected | drawn by the mask | turned away by the mask |"
     )
     print(header)
     print("|" + "---|" * (header.count("|") - 1))
@@ -98,19 +111,25 @@ def main() -> None:
             on_way = np.asarray(out.rewards_to_last_gain).sum(-1) - valued.sum(1)
             plans = optimum_of_episodes(env, env_params, resets[p], w)
             plan_way = plans.objective_counts.sum(-1) - plans.objective_counts[:, p]
-            count, drawn = drawn_by_mask(
-                policy.network,
-                policy.params,
-                env,
+            obs, actions, rewards = (
                 obs.reshape(-1, *obs.shape[2:]),
                 actions.reshape(-1),
                 rewards.reshape(-1, rewards.shape[-1]),
-                w,
+            )
+            hidden = int(np.flatnonzero(w == 0)[0])  # an objective the corner gives no weight
+            worthless = np.flatnonzero((rewards @ w == 0) & (rewards.sum(-1) > 0))
+            drawn = turned_away(
+                policy.network, policy.params, env, obs, actions, worthless, w, hidden
+            )
+            moves = np.flatnonzero(actions < 4)  # a move the mask leaves enters an empty cell
+            avoided = turned_away(
+                policy.network, policy.params, env, obs, actions, moves, w, hidden
             )
             print(
                 f"| {path} | {w.astype(int).tolist()} | {on_way.mean():.2f} ({plan_way.mean():.2f}) "
-                f"| {last.mean():.2f} ({plans.num_steps.mean():.2f}) | {count / args.episodes:.2f} "
-                f"| {drawn:.2f} ± {np.sqrt(drawn * (1 - drawn) / max(count, 1)):.2f} |",
+                f"| {last.mean():.2f} ({plans.num_steps.mean():.2f}) "
+                f"| {len(worthless) / args.episodes:.2f} | {_share(drawn, len(worthless))} "
+                f"| {_share(avoided, len(moves))} |",
                 flush=True,
             )
 
