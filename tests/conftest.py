@@ -1,8 +1,11 @@
 import faulthandler
 import gc
+import importlib.util
 import os
 import site
+import sys
 import tempfile
+from pathlib import Path
 
 # no persistent compilation cache while the tests are collected (nothing written to the home
 # directory); `isolated_home_and_temp` then turns it on in pytest's temporary folder, for this
@@ -30,6 +33,8 @@ from gpbppo.ppo import PPOConfig
 from gpbppo.ppo.train import PPO
 from gpbppo.scale.runner import release_compiled_programs
 
+ROOT = Path(__file__).resolve().parents[1]
+
 # a small network for policies built by hand in tests
 SMALL_NET = dict(conv_features=(8,), trunk_features=16, head_features=16)
 
@@ -44,6 +49,16 @@ TINY = dict(
     trunk_features=16,
     head_features=16,
 )
+
+
+def load_script(name: str):
+    """The module ``scripts/NAME.py`` (the scripts are not a package), registered in
+    ``sys.modules`` so that its dataclasses can find their module."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def scene(text: str, num_objectives: int = 2, max_steps: int = 25, items_per_objective: int = 1):

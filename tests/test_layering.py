@@ -1,26 +1,18 @@
 """The architecture holds: imports flow down the layers of ``scripts/import_graph.py``, no
 module or package imports back, and importing the environments stays light."""
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 
 
-def _import_graph():
-    spec = importlib.util.spec_from_file_location("import_graph", ROOT / "scripts/import_graph.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
-ig = _import_graph()
+ig = load_script("import_graph")
 
 
 @pytest.fixture(scope="module")

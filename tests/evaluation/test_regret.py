@@ -2,21 +2,17 @@
 episode's regrets sum to its gap, an optimal plan has none, and a known mistake is found at its
 step with its cost."""
 
-import importlib.util
 import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from conftest import reading_policy, scene
+from conftest import load_script, reading_policy, scene
 
 import gpbppo
 from gpbppo.evaluation.optimum import optimum_of_episodes
 from gpbppo.evaluation.regret import regrets_of_policy, step_regrets, values_to_go
 from gpbppo.evaluation.rollout import evaluate
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _walk(env, params, state, actions):
@@ -103,10 +99,7 @@ def test_regrets_of_a_policy_play_the_episodes_evaluate_plays():
 
 
 def test_the_script_prints_a_row_per_model_and_preference(tmp_path, capsys, monkeypatch):
-    spec = importlib.util.spec_from_file_location("step_regret", ROOT / "scripts/step_regret.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
+    module = load_script("step_regret")
     monkeypatch.setattr(module, "load_policy", lambda path: reading_policy())
     path = "reading"
     figure = tmp_path / "regret.png"

@@ -1,23 +1,9 @@
 """``scripts/route_excess.py``'s nearest-first walk, on layouts whose walks are known by hand."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
+from conftest import load_script
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("route_excess", ROOT / "scripts/route_excess.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-route_excess = _script()
+route_excess = load_script("route_excess")
 
 
 def test_nearest_first_follows_shortest_paths_around_walls_and_only_the_given_kind():

@@ -1,31 +1,19 @@
 """``scripts/hidden_items.py``: whether the no-op mask shows a policy the items its input hides
 (at [1, 0, 0] on gather-3obj, with the item planes scaled by the preference)."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
+from conftest import load_script
 
 from gpbppo.envs.registry import make
 from gpbppo.networks import init_params, make_network
 from gpbppo.ppo import PPOConfig
 
-ROOT = Path(__file__).resolve().parents[2]
 W = np.array([1.0, 0.0, 0.0], np.float32)
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("hidden_items", ROOT / "scripts/hidden_items.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-hidden_items = _script()
+hidden_items = load_script("hidden_items")
 
 
 def _network(direction_logits: bool, bias):

@@ -3,16 +3,14 @@ exact optimum, a hand-made corridor has the one optimal action worked out by han
 charges only mass off the optimal actions, cloning fits its labels, and the DAgger script runs
 end to end."""
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import SMALL_NET, scene
+from conftest import SMALL_NET, load_script, scene
 
 import gpbppo
 from gpbppo.evaluation.optimum import optimal_plans, preference_weights
@@ -35,7 +33,6 @@ from gpbppo.networks import init_params, make_network
 from gpbppo.policy import load_policy
 from gpbppo.ppo.config import PPOConfig
 
-ROOT = Path(__file__).resolve().parents[2]
 LEFT, RIGHT, COLLECT_LEFT, COLLECT_RIGHT = 2, 3, 6, 7
 
 
@@ -177,12 +174,7 @@ def test_imitation_refuses_an_environment_without_an_exact_optimum():
 
 
 def test_the_script_prints_a_row_per_round_and_writes_them(tmp_path, capsys, monkeypatch):
-    spec = importlib.util.spec_from_file_location(
-        "imitation_ceiling", ROOT / "scripts/imitation_ceiling.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
+    module = load_script("imitation_ceiling")
     out = tmp_path / "ceiling.json"
     net = ["--set", "egocentric=false", "--set", "conv_features=[8]"]
     net += ["--set", "trunk_features=16", "--set", "head_features=16"]

@@ -1,21 +1,13 @@
 """scripts/symmetry_gain.py: the paired gain of averaging runs over the grid's symmetries."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
+from conftest import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "symmetry_gain", ROOT / "scripts/symmetry_gain.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("symmetry_gain")
 
 
 def _write(path, run, symmetry, fractions):
