@@ -56,7 +56,13 @@ PRESETS: dict[str, Preset] = {
         # (sample_symmetry dihedral, 0.96x the training speed) lifts the worst preference to
         # 95.9 +- 0.3% (+0.5 [+0.2, +0.7], p 0.06, above the scaled arm on every seed) at the
         # same mean (-0.1 [-1.0, +0.8]), so it moved in as "auto" (the largest group a layout's
-        # walls keep: dihedral on the open squares, none where no mirroring keeps them). The
+        # walls keep: dihedral on the open squares, none where no mirroring keeps them); one
+        # logit per direction, shared by its move and its collect, on top of that
+        # (direction_logits: with a logit each, the mask showed the policy the items of weight
+        # 0 that the scaled planes hide, and it turned into them, hidden-items.md) lifts the
+        # corners from 97.9 +- 1.7% to 99.4 +- 0.1% and halves the items worth nothing there
+        # (1.58 +- 0.11 against 3.53 +- 0.59, Welch p 0.004) at the same worst preference
+        # (96.0 +- 0.2%, +0.0 [-0.2, +0.3]) and mean +0.8 [-0.2, +1.7], so it moved in. The
         # time-to-go plane removes the greedy policy's endless loops (without time a
         # deterministic no-op is absorbing) and lifts the return at 1e6 steps; lr 1e-3 is the
         # rate every arm of that study trained with; the entropy bonus stays the thesis' 0.01
@@ -74,13 +80,15 @@ PRESETS: dict[str, Preset] = {
             "mask_no_ops": True,
             "learning_rate": 1e-3,
             "sample_symmetry": "auto",
+            "direction_logits": True,
         },
         "the project's, for the gathering grids: the thesis' with the time-to-go plane and "
         "the horizon terminal (observe_time), a plane of each cell's item value w . items and "
         "each objective's item plane scaled by its weight (preference_input scaled), the grid "
         "seen from the agent (egocentric), the actions that leave the agent in place masked "
-        "(mask_no_ops), each transition also learned mapped by a random symmetry of the grid "
-        "the layout keeps (sample_symmetry auto) and lr 1e-3, the best measured arms of "
+        "(mask_no_ops) with one logit per direction for its move and its collect "
+        "(direction_logits), each transition also learned mapped by a random symmetry of the "
+        "grid the layout keeps (sample_symmetry auto) and lr 1e-3, the best measured arms of "
         "docs/results/ablation",
     ),
     "mujoco": Preset(

@@ -90,6 +90,7 @@ def test_the_aligned_preset_is_the_thesis_with_the_ablations_best_arms():
         "mask_no_ops": True,
         "learning_rate": 1e-3,
         "sample_symmetry": "auto",
+        "direction_logits": True,
     }
     assert config.validate(2).preset == ALIGNED
 
@@ -128,7 +129,8 @@ def test_train_without_a_preset_records_the_aligned_one(tmp_path, capsys):
         config["egocentric"],
         config["mask_no_ops"],
         config["sample_symmetry"],
-    ) == (ALIGNED, True, "scaled", True, True, "auto")
+        config["direction_logits"],
+    ) == (ALIGNED, True, "scaled", True, True, "auto", True)
     # a flag given still wins over the preset's value
     out = tmp_path / "thesis-lr"
     assert main(["train", "--lr", "3e-4", "--out", str(out), *tiny]) == 0
