@@ -138,7 +138,12 @@ def test_the_regret_loss_is_the_expected_regret_of_the_policys_action():
 
 
 def _small_config():
-    return PPOConfig.from_preset("aligned", env_id="gather-2obj", egocentric=False, **SMALL_NET)
+    # a logit per action: without the egocentric view a network with one per direction learns to
+    # collect what is next to it slowly (tests/ppo/test_learning.py), and these tests are about
+    # the cloning's mechanics, at a few epochs
+    return PPOConfig.from_preset(
+        "aligned", env_id="gather-2obj", egocentric=False, direction_logits=False, **SMALL_NET
+    )
 
 
 def test_cloning_fits_the_labels_of_the_states_it_was_given():
