@@ -208,7 +208,7 @@ def add_parsers(sub) -> None:
     q = sub.add_parser(
         "quickstart",
         help="train GPB PPO briefly on gather-2obj and evaluate it",
-        description=f"Train GPB PPO on gather-2obj with the project's preset ({ALIGNED}; 13-45 "
+        description=f"Train GPB PPO on gather-2obj with the project's preset ({ALIGNED}; 10-45 "
         "minutes on 2 CPU cores) "
         "and print its return at the thesis' 10 preferences beside the exact optimum of the "
         "same episodes and the fraction of it reached.",
